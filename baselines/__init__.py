@@ -1,0 +1,1 @@
+"""Partners and baselines: scripted players, the BC human proxy and SB3-PPO populations."""

@@ -1,0 +1,1 @@
+"""One module per table or figure; each runs as ``python -m benchmarks.<name>``."""

@@ -1,0 +1,1 @@
+"""The DiZCo agent: diffusion world model, action proposer, search and the asynchronous runtime."""

@@ -1,0 +1,179 @@
+"""Overcooked (reference old dynamics) as a PettingZoo parallel env and as a batched vector env.
+
+>>> from dizco_envs import overcooked_v0
+>>> env = overcooked_v0.parallel_env(layout="counter_circuit")
+>>> obs, infos = env.reset(seed=0)
+>>> obs, rewards, terms, truncs, infos = env.step({"player_0": 5, "player_1": 4})
+
+Both agents receive the team reward (the sum of delivery rewards). ``infos[agent]`` holds the
+agent's own ``shaped_reward`` (the standard shaping: 3 potting, 3 useful dish pickup, 5 soup
+pickup), its ``sparse_reward`` and the ``events`` of the step (reference event names). Episodes
+end by truncation at ``horizon`` steps; there is no terminal state. The single env is the batched
+engine with a batch of one, so both faces share one implementation of the rules.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
+
+from .overcooked import engine
+from .overcooked.constants import DEFAULT_HORIZON, EVENT_TYPES, NUM_ACTIONS, NUM_PLAYERS
+from .overcooked.layouts import Layout, load_layout
+from .overcooked.observations import ObsType, encode, observation_space
+from .overcooked.state import EngineState
+from .overcooked.state_dict import from_state_dict, to_state_dict
+
+AGENTS = ("player_0", "player_1")
+RENDER_MODES = ("rgb_array", "ansi")
+
+
+def _check_horizon(horizon: int) -> int:
+    if not isinstance(horizon, (int, np.integer)) or horizon < 1:
+        raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
+    return int(horizon)
+
+
+class OvercookedParallelEnv(ParallelEnv):
+    metadata = {"render_modes": list(RENDER_MODES), "name": "overcooked_v0", "render_fps": 7,
+                "is_parallelizable": True}
+
+    def __init__(self, layout: str = "counter_circuit", horizon: int = DEFAULT_HORIZON,
+                 obs_type: str = "lossless", render_mode: str | None = None):
+        self.layout: Layout = load_layout(layout)
+        self.horizon = _check_horizon(horizon)
+        self.obs_type = ObsType.parse(obs_type)
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(f"unknown render_mode {render_mode!r}; valid: {', '.join(RENDER_MODES)} or None")
+        self.render_mode = render_mode
+        self.possible_agents = list(AGENTS)
+        self.agents: list[str] = []
+        self._obs_space = observation_space(self.layout, self.obs_type)
+        self._act_space = spaces.Discrete(NUM_ACTIONS)
+        self._state = EngineState.initial(self.layout)
+        self._score = 0
+        self.np_random = np.random.default_rng()
+
+    # -- spaces -----------------------------------------------------------------------------
+    def _check_agent(self, agent: str) -> None:
+        if agent not in AGENTS:
+            raise KeyError(f"unknown agent {agent!r}; agents are {', '.join(AGENTS)}")
+
+    def observation_space(self, agent: str) -> spaces.Box:
+        self._check_agent(agent)
+        return self._obs_space
+
+    def action_space(self, agent: str) -> spaces.Discrete:
+        self._check_agent(agent)
+        return self._act_space
+
+    # -- episode ----------------------------------------------------------------------------
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            self.np_random = np.random.default_rng(seed)
+            for i, space in enumerate((self._obs_space, self._act_space)):
+                space.seed(seed + i)
+        options = options or {}   # other keys are ignored, as PettingZoo's API test expects
+        if options.get("state") is not None:
+            self._state = from_state_dict(self.layout, options["state"])
+            if self._state.timestep[0] >= self.horizon:
+                raise ValueError(f"the given state's timestep {int(self._state.timestep[0])} is not below "
+                                 f"the horizon {self.horizon}")
+        else:
+            self._state = EngineState.initial(self.layout)
+        self._score = 0
+        self.agents = list(AGENTS)
+        infos = {a: {"shaped_reward": 0, "sparse_reward": 0, "events": ()} for a in AGENTS}
+        return self._observe(), infos
+
+    def step(self, actions: dict[str, int]):
+        if not self.agents:
+            raise RuntimeError("step() called after the episode ended; call reset() first")
+        unknown = set(actions) - set(AGENTS)
+        if unknown:
+            raise KeyError(f"unknown agent(s) {sorted(unknown)} in actions; agents are {', '.join(AGENTS)}")
+        missing = [a for a in AGENTS if a not in actions]
+        if missing:
+            raise KeyError(f"actions missing for agent(s) {missing}; the env needs one action per agent")
+        joint = np.array([[self._action(a, actions[a]) for a in AGENTS]], np.int64)
+        result = engine.step(self.layout, self._state, joint, track_events=True, validate=False)
+        team = int(result.sparse.sum())
+        self._score += team
+        done = bool(self._state.timestep[0] >= self.horizon)
+        obs = self._observe()
+        rewards = {a: float(team) for a in AGENTS}
+        terms = {a: False for a in AGENTS}
+        truncs = {a: done for a in AGENTS}
+        infos = {}
+        for p, a in enumerate(AGENTS):
+            fired = np.flatnonzero(result.events[0, p])
+            infos[a] = {"shaped_reward": int(result.shaped[0, p]), "sparse_reward": int(result.sparse[0, p]),
+                        "events": tuple(EVENT_TYPES[k] for k in fired)}
+        if done:
+            self.agents = []
+        return obs, rewards, terms, truncs, infos
+
+    @staticmethod
+    def _action(agent: str, value: Any) -> int:
+        try:
+            a = int(value)
+        except (TypeError, ValueError):
+            raise ValueError(f"action for {agent} must be an integer in 0..{NUM_ACTIONS - 1}, got {value!r}") from None
+        if a != value or not 0 <= a < NUM_ACTIONS:
+            raise ValueError(f"action {value!r} for {agent} out of range; valid actions are 0..{NUM_ACTIONS - 1} "
+                             "(NORTH, SOUTH, EAST, WEST, STAY, INTERACT)")
+        return a
+
+    def _observe(self) -> dict[str, np.ndarray]:
+        obs = encode(self.layout, self._state, self.obs_type, self.horizon)[0]
+        return {a: obs[p] for p, a in enumerate(AGENTS)}
+
+    # -- state access -----------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        """The current state in the reference ``OvercookedState.to_dict()`` format."""
+        return to_state_dict(self.layout, self._state)
+
+    @property
+    def engine_state(self) -> EngineState:
+        """The engine's arrays for this kitchen (a batch of one); a copy, so callers cannot corrupt it."""
+        return self._state.copy()
+
+    @property
+    def score(self) -> int:
+        return self._score
+
+    def state(self) -> np.ndarray:
+        """Global state for PettingZoo: player_0's lossless planes."""
+        return encode(self.layout, self._state, ObsType.LOSSLESS, self.horizon)[0, 0]
+
+    def render(self):
+        if self.render_mode is None:
+            return None
+        from .overcooked import render
+        time_left = self.horizon - int(self._state.timestep[0])
+        if self.render_mode == "ansi":
+            return render.render_ansi(self.layout, self._state)
+        return render.render_rgb(self.layout, self._state, score=self._score, time_left=time_left)
+
+    def close(self) -> None:
+        pass
+
+
+def parallel_env(layout: str = "counter_circuit", horizon: int = DEFAULT_HORIZON, obs_type: str = "lossless",
+                 render_mode: str | None = None) -> OvercookedParallelEnv:
+    """The Overcooked PettingZoo ParallelEnv (agents ``player_0``, ``player_1``, ``Discrete(6)`` actions)."""
+    return OvercookedParallelEnv(layout=layout, horizon=horizon, obs_type=obs_type, render_mode=render_mode)
+
+
+def vector_env(num_envs: int, layout: str = "counter_circuit", horizon: int = DEFAULT_HORIZON,
+               obs_type: str = "lossless", track_events: bool = False):
+    """``num_envs`` kitchens stepped together in vectorized numpy; see ``OvercookedVectorEnv``."""
+    from .overcooked.vector import OvercookedVectorEnv
+    return OvercookedVectorEnv(num_envs, layout=layout, horizon=horizon, obs_type=obs_type,
+                               track_events=track_events)
+
+
+env = parallel_env
+__all__ = ["AGENTS", "OvercookedParallelEnv", "parallel_env", "vector_env", "NUM_PLAYERS"]
