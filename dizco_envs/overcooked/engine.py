@@ -21,6 +21,11 @@ from .constants import (
 from .layouts import Layout
 from .state import EngineState
 
+# Plain ints for the hot path: reading an IntEnum member costs about a microsecond on CPython 3.11.
+NONE, ONION, TOMATO, DISH, SOUP = (int(o) for o in Obj)
+COUNTER, POT, SERVING = int(Terrain.COUNTER), int(Terrain.POT), int(Terrain.SERVING)
+STAY, INTERACT = int(Action.STAY), int(Action.INTERACT)
+
 
 @dataclass
 class StepResult:
@@ -60,7 +65,7 @@ class _PotSnapshot:
         obj = s.obj[:, cells]
         tick = s.tick[:, cells]
         n = (s.ings[:, cells] != 0).sum(axis=2)
-        soup = obj == Obj.SOUP
+        soup = obj == SOUP
         idle = soup & (tick < 0)
         ready = soup & (tick >= layout.cook_time)
         cooking = soup & (tick >= 0) & ~ready
@@ -73,8 +78,8 @@ class _PotSnapshot:
 
 def _dish_pickup_useful(layout: Layout, s: EngineState, envs: np.ndarray, pots: _PotSnapshot) -> np.ndarray:
     """Reference ``is_dish_pickup_useful``: no dish on a counter and fewer held dishes than pots in use."""
-    dishes_on_counters = (s.obj[envs][:, layout.counter_cells] == Obj.DISH).any(axis=1)
-    held_dishes = (s.held[envs] == Obj.DISH).sum(axis=1)
+    dishes_on_counters = (s.obj[envs][:, layout.counter_cells] == DISH).any(axis=1)
+    held_dishes = (s.held[envs] == DISH).sum(axis=1)
     return ~dishes_on_counters & (held_dishes < pots.nonempty_for_dish[envs])
 
 
@@ -93,16 +98,16 @@ def _log_useful(events, layout, s, envs, player, objs, pots, pickup: bool) -> No
         return
     other = s.held[envs, 1 - player]
     all_full = pots.num_full[envs] == pots.num_pots
-    ingredient = (objs == Obj.ONION) | (objs == Obj.TOMATO)
+    ingredient = (objs == ONION) | (objs == TOMATO)
     if pickup:
-        useful = np.where(ingredient, ~(all_full & (other != Obj.DISH)), False)
-        dish = objs == Obj.DISH
+        useful = np.where(ingredient, ~(all_full & (other != DISH)), False)
+        dish = objs == DISH
         if dish.any():
             useful[dish] = _dish_pickup_useful(layout, s, envs[dish], pots)
         _mark(events, envs, player, _USEFUL_PICKUP_EV[objs], useful)
     else:
-        useful = np.where(ingredient, all_full & (other != Obj.DISH),
-                          (objs == Obj.DISH) & (pots.num_full[envs] == 0) & (other != Obj.ONION))
+        useful = np.where(ingredient, all_full & (other != DISH),
+                          (objs == DISH) & (pots.num_full[envs] == 0) & (other != ONION))
         _mark(events, envs, player, _USEFUL_DROP_EV[objs], useful)
 
 
@@ -116,76 +121,76 @@ def _interact(layout: Layout, s: EngineState, player: int, envs: np.ndarray, pot
     here = s.obj[envs, cell]
 
     # Counter: put down into an empty cell, or pick up from a full one.
-    on_counter = kind == Terrain.COUNTER
-    drop = on_counter & (hand != Obj.NONE) & (here == Obj.NONE)
+    on_counter = kind == COUNTER
+    drop = on_counter & (hand != NONE) & (here == NONE)
     if drop.any():
         e, c = envs[drop], cell[drop]
         _mark(events, e, p, _DROP_EV[hand[drop]])
         _log_useful(events, layout, s, e, p, hand[drop].astype(np.int64), pots, pickup=False)
         s.obj[e, c], s.ings[e, c], s.tick[e, c] = s.held[e, p], s.held_ings[e, p], s.held_tick[e, p]
-        s.held[e, p], s.held_ings[e, p], s.held_tick[e, p] = Obj.NONE, 0, IDLE_TICK
-    take = on_counter & (hand == Obj.NONE) & (here != Obj.NONE)
+        s.held[e, p], s.held_ings[e, p], s.held_tick[e, p] = NONE, 0, IDLE_TICK
+    take = on_counter & (hand == NONE) & (here != NONE)
     if take.any():
         e, c = envs[take], cell[take]
         _mark(events, e, p, _PICKUP_EV[here[take]])
         _log_useful(events, layout, s, e, p, here[take].astype(np.int64), pots, pickup=True)
         s.held[e, p], s.held_ings[e, p], s.held_tick[e, p] = s.obj[e, c], s.ings[e, c], s.tick[e, c]
-        s.obj[e, c], s.ings[e, c], s.tick[e, c] = Obj.NONE, 0, IDLE_TICK
+        s.obj[e, c], s.ings[e, c], s.tick[e, c] = NONE, 0, IDLE_TICK
 
     # Dispensers hand out an item to an empty hand. The reference logs no event for tomatoes.
     item = DISPENSED[kind]
-    fetch = (item != Obj.NONE) & (hand == Obj.NONE)
+    fetch = (item != NONE) & (hand == NONE)
     if fetch.any():
         e, got = envs[fetch], item[fetch].astype(np.int64)
-        logged = got != Obj.TOMATO
+        logged = got != TOMATO
         _mark(events, e[logged], p, _PICKUP_EV[got[logged]])
         _log_useful(events, layout, s, e[logged], p, got[logged], pots, pickup=True)
-        dish = got == Obj.DISH
+        dish = got == DISH
         if dish.any():
             useful = _dish_pickup_useful(layout, s, e[dish], pots)
             shaped[e[dish][useful], p] += DISH_PICKUP_REWARD
         s.held[e, p] = got
 
     # Pot: a dish takes a ready soup; an ingredient goes into an idle pot that is not full.
-    at_pot = kind == Terrain.POT
+    at_pot = kind == POT
     if at_pot.any():
         tick = s.tick[envs, cell]
-        serve_up = at_pot & (hand == Obj.DISH) & (here == Obj.SOUP) & (tick >= layout.cook_time)
+        serve_up = at_pot & (hand == DISH) & (here == SOUP) & (tick >= layout.cook_time)
         if serve_up.any():
             e, c = envs[serve_up], cell[serve_up]
-            _mark(events, e, p, _PICKUP_EV[np.full(e.size, Obj.SOUP)])
-            s.held[e, p], s.held_ings[e, p], s.held_tick[e, p] = Obj.SOUP, s.ings[e, c], s.tick[e, c]
-            s.obj[e, c], s.ings[e, c], s.tick[e, c] = Obj.NONE, 0, IDLE_TICK
+            _mark(events, e, p, _PICKUP_EV[np.full(e.size, SOUP)])
+            s.held[e, p], s.held_ings[e, p], s.held_tick[e, p] = SOUP, s.ings[e, c], s.tick[e, c]
+            s.obj[e, c], s.ings[e, c], s.tick[e, c] = NONE, 0, IDLE_TICK
             shaped[e, p] += SOUP_PICKUP_REWARD
         count = (s.ings[envs, cell] != 0).sum(axis=1)
-        ingredient = (hand == Obj.ONION) | (hand == Obj.TOMATO)
-        room = (here == Obj.NONE) | ((here == Obj.SOUP) & (tick < 0) & (count < MAX_INGREDIENTS))
+        ingredient = (hand == ONION) | (hand == TOMATO)
+        room = (here == NONE) | ((here == SOUP) & (tick < 0) & (count < MAX_INGREDIENTS))
         add = at_pot & ingredient & room
         if add.any():
             e, c, slot, what = envs[add], cell[add], count[add], hand[add].astype(np.int64)
             if events is not None:
                 before = s.ings[e, c]
-                no, nt = (before == Obj.ONION).sum(1), (before == Obj.TOMATO).sum(1)
+                no, nt = (before == ONION).sum(1), (before == TOMATO).sum(1)
                 old_best = layout.best_value[no, nt]
-                new_best = layout.best_value[no + (what == Obj.ONION), nt + (what == Obj.TOMATO)]
+                new_best = layout.best_value[no + (what == ONION), nt + (what == TOMATO)]
                 _mark(events, e, p, _POTTING_EV["potting"][what])
                 _mark(events, e, p, _POTTING_EV["optimal"][what], old_best == new_best)
                 _mark(events, e, p, _POTTING_EV["viable"][what], new_best > 0)
                 _mark(events, e, p, _POTTING_EV["catastrophic"][what], (old_best > 0) & (new_best == 0))
                 _mark(events, e, p, _POTTING_EV["useless"][what], old_best == 0)
             s.ings[e, c, slot] = what
-            s.obj[e, c] = Obj.SOUP
-            s.held[e, p] = Obj.NONE
+            s.obj[e, c] = SOUP
+            s.held[e, p] = NONE
             shaped[e, p] += PLACEMENT_IN_POT_REW
 
     # Serving window: a soup is delivered, worth its order's value (0 if no order matches).
-    deliver = (kind == Terrain.SERVING) & (hand == Obj.SOUP)
+    deliver = (kind == SERVING) & (hand == SOUP)
     if deliver.any():
         e = envs[deliver]
         slots = s.held_ings[e, p]
-        sparse[e, p] += layout.order_value[(slots == Obj.ONION).sum(1), (slots == Obj.TOMATO).sum(1)]
+        sparse[e, p] += layout.order_value[(slots == ONION).sum(1), (slots == TOMATO).sum(1)]
         _mark(events, e, p, np.full(e.size, EVENT_INDEX["soup_delivery"]))
-        s.held[e, p], s.held_ings[e, p], s.held_tick[e, p] = Obj.NONE, 0, IDLE_TICK
+        s.held[e, p], s.held_ings[e, p], s.held_tick[e, p] = NONE, 0, IDLE_TICK
 
 
 def check_actions(actions: np.ndarray, num_envs: int) -> np.ndarray:
@@ -213,7 +218,7 @@ def step(layout: Layout, s: EngineState, actions: np.ndarray, track_events: bool
     shaped = np.zeros((b, NUM_PLAYERS), np.int64)
     events = np.zeros((b, NUM_PLAYERS, len(EVENT_TYPES)), bool) if track_events else None
 
-    interacting = a == Action.INTERACT
+    interacting = a == INTERACT
     if interacting.any():
         pots = _PotSnapshot(layout, s)
         for p in range(NUM_PLAYERS):
@@ -222,18 +227,18 @@ def step(layout: Layout, s: EngineState, actions: np.ndarray, track_events: bool
                 _interact(layout, s, p, envs, pots, sparse, shaped, events)
 
     # Movement: each player steps onto floor if it can; a same-cell or swap collision undoes both.
-    moves = a < Action.INTERACT
+    moves = a < INTERACT
     if moves.any():
-        dest = layout.move_table[s.pos, np.minimum(a, Action.STAY)]
+        dest = layout.move_table[s.pos, np.minimum(a, STAY)]
         collide = (dest[:, 0] == dest[:, 1]) | ((dest[:, 0] == s.pos[:, 1]) & (dest[:, 1] == s.pos[:, 0]))
         np.copyto(s.pos, dest, where=~collide[:, None])
-        np.copyto(s.facing, a, where=a < Action.STAY)
+        np.copyto(s.facing, a, where=a < STAY)
 
     # Environment: time passes, a pot with its third ingredient starts cooking, cooking advances.
     s.timestep += 1
     cells = layout.pot_cells
     tick = s.tick[:, cells]
-    soup = s.obj[:, cells] == Obj.SOUP
+    soup = s.obj[:, cells] == SOUP
     full = (s.ings[:, cells, MAX_INGREDIENTS - 1] != 0)
     tick = np.where(soup & (tick < 0) & full, 0, tick)
     tick = np.where(soup & (tick >= 0) & (tick < layout.cook_time), tick + 1, tick)

@@ -1,14 +1,13 @@
 """Pictures of a kitchen: an RGB frame for people watching or playing, and a text grid for logs.
 
-Everything is drawn procedurally. Sprites are drawn once per tile size with PIL on a
-supersampled canvas (so edges come out anti-aliased when shrunk) and cached as premultiplied
-float arrays; a frame is then the cached static background plus a handful of alpha blits,
-which keeps live play well under the 5 ms/frame budget.
+Everything is drawn procedurally. Sprites are drawn once per tile size with PIL on a supersampled
+canvas (so edges come out anti-aliased when shrunk) and cached as premultiplied float arrays; a frame
+is the cached static background plus a handful of alpha blits, well under 5 ms, for live play.
 """
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
@@ -19,40 +18,25 @@ from .state import EngineState
 
 RGB = tuple[int, int, int]
 
+# Colours, as (fill, darker edge) pairs where a thing has an outline.
 FLOOR_COLORS: tuple[RGB, RGB] = ((226, 214, 190), (216, 203, 178))   # checkerboard, so steps can be counted
 FLOOR_GROUT: RGB = (190, 176, 150)
-WOOD: RGB = (184, 128, 72)
-WOOD_LIGHT: RGB = (208, 154, 96)
-WOOD_DARK: RGB = (116, 76, 40)
-CRATE_WOOD: RGB = (150, 98, 50)
-CRATE_INSIDE: RGB = (70, 44, 22)
-POT_BODY: RGB = (70, 72, 78)
-POT_RIM: RGB = (160, 162, 170)
-POT_INSIDE: RGB = (36, 37, 42)
-ONION: RGB = (238, 192, 80)
-ONION_DARK: RGB = (150, 100, 36)
-TOMATO: RGB = (222, 50, 40)
-TOMATO_DARK: RGB = (140, 24, 20)
+WOOD, WOOD_LIGHT, WOOD_DARK = (184, 128, 72), (208, 154, 96), (116, 76, 40)
+CRATE_WOOD, CRATE_INSIDE = (150, 98, 50), (70, 44, 22)
+POT_BODY, POT_RIM, POT_INSIDE = (70, 72, 78), (160, 162, 170), (36, 37, 42)
+ONION, ONION_DARK = (238, 192, 80), (150, 100, 36)
+TOMATO, TOMATO_DARK, TOMATO_SHINE = (222, 50, 40), (140, 24, 20), (250, 140, 120)
 LEAF: RGB = (60, 150, 56)
-PLATE: RGB = (248, 248, 248)
-PLATE_RIM: RGB = (176, 178, 188)
-SOUP_ONION: RGB = (240, 146, 36)      # onion soup is orange, tomato soup red; mixed soups blend
-SOUP_TOMATO: RGB = (206, 58, 30)
-SERVING: RGB = (128, 132, 140)
-SERVING_DARK: RGB = (84, 88, 96)
-SERVING_ARROW: RGB = (255, 214, 60)
+PLATE, PLATE_RIM = (248, 248, 248), (176, 178, 188)
+SOUP_ONION, SOUP_TOMATO = (240, 146, 36), (206, 58, 30)   # onion soup orange, tomato soup red; mixes blend
+SERVING, SERVING_DARK, SERVING_ARROW = (128, 132, 140), (84, 88, 96), (255, 214, 60)
 PLAYER_COLORS: tuple[RGB, ...] = ((40, 100, 224), (36, 168, 64))    # player 0 blue, player 1 green
 PLAYER_DARK: tuple[RGB, ...] = ((20, 50, 130), (18, 92, 32))
-SKIN: RGB = (246, 204, 168)
-HAIR: RGB = (96, 60, 36)
-HAT: RGB = (255, 255, 255)
-HAT_SHADE: RGB = (196, 198, 210)
+SKIN, NOSE, HAIR = (246, 204, 168), (226, 150, 120), (96, 60, 36)
+HAT, HAT_SHADE = (255, 255, 255), (196, 198, 210)
 INK: RGB = (36, 28, 24)
-PROGRESS_BACK: RGB = (40, 40, 40)
-PROGRESS_COOKING: RGB = (250, 170, 40)
-READY_GREEN: RGB = (40, 200, 70)
-STATUS_BACK: RGB = (44, 44, 52)
-STATUS_TEXT: RGB = (240, 240, 240)
+PROGRESS_BACK, PROGRESS_COOKING, READY_GREEN = (40, 40, 40), (250, 170, 40), (40, 200, 70)
+STATUS_BACK, STATUS_TEXT = (44, 44, 52), (240, 240, 240)
 SHADOW = (0, 0, 0, 60)
 
 SUPERSAMPLE = 4            # sprites are drawn this many times larger, then box-filtered down
@@ -61,17 +45,16 @@ HELD_SCALE = 0.55          # an item in a chef's hands
 HELD_AT = {Direction.NORTH: (0.5, 0.7), Direction.SOUTH: (0.5, 0.74),   # tile units, toward the facing side
            Direction.EAST: (0.8, 0.66), Direction.WEST: (0.2, 0.66)}
 POT_CENTER, POT_RADIUS, POT_INNER = (0.5, 0.44), 0.36, 0.27
-ING_SLOTS = {1: ((0.5, 0.44),), 2: ((0.41, 0.44), (0.59, 0.44)),
-             3: ((0.4, 0.38), (0.6, 0.38), (0.5, 0.54))}
+ING_SLOTS = {1: ((0.5, 0.44),), 2: ((0.41, 0.44), (0.59, 0.44)), 3: ((0.4, 0.38), (0.6, 0.38), (0.5, 0.54))}
+TURN = {Direction.EAST: lambda x, y: (x, y), Direction.WEST: lambda x, y: (1 - x, y),   # turns a shape drawn
+        Direction.SOUTH: lambda x, y: (y, x), Direction.NORTH: lambda x, y: (y, 1 - x)}  # pointing east
 ARROWS = "↑↓→←"             # indexed by Direction
 ANSI_INGREDIENT = {Obj.ONION: "ø", Obj.TOMATO: "†"}
 ANSI_HELD = {Obj.ONION: "o", Obj.TOMATO: "t", Obj.DISH: "d", Obj.SOUP: "s"}
 
 
-@dataclass(frozen=True)
-class _Sprite:
-    color: np.ndarray   # (h, w, 3) float32, premultiplied by alpha
-    alpha: np.ndarray   # (h, w, 1) float32 in [0, 1]
+# color: (h, w, 3) float32 premultiplied by alpha; alpha: (h, w, 1) float32 in [0, 1].
+_Sprite = NamedTuple("_Sprite", [("color", np.ndarray), ("alpha", np.ndarray)])
 
 
 class _Pen:
@@ -89,15 +72,12 @@ class _Pen:
     def _w(self, w: float) -> int:
         return max(1, round(w * self.scale * self.n)) if w > 0 else 0
 
-    def _box(self, x0: float, y0: float, x1: float, y1: float) -> list[float]:
-        return [self._u(x0), self._u(y0), self._u(x1), self._u(y1)]
-
     def rect(self, x0, y0, x1, y1, fill, outline=None, width=0.0, radius=0.0) -> None:
-        self.d.rounded_rectangle(self._box(x0, y0, x1, y1), radius=radius * self.scale * self.n,
+        self.d.rounded_rectangle([self._u(v) for v in (x0, y0, x1, y1)], radius=radius * self.scale * self.n,
                                  fill=fill, outline=outline, width=self._w(width))
 
     def ellipse(self, x0, y0, x1, y1, fill, outline=None, width=0.0) -> None:
-        self.d.ellipse(self._box(x0, y0, x1, y1), fill=fill, outline=outline, width=self._w(width))
+        self.d.ellipse([self._u(v) for v in (x0, y0, x1, y1)], fill=fill, outline=outline, width=self._w(width))
 
     def circle(self, cx, cy, r, fill, outline=None, width=0.0) -> None:
         self.ellipse(cx - r, cy - r, cx + r, cy + r, fill, outline, width)
@@ -114,8 +94,7 @@ class _Pen:
 
 def _to_sprite(img: Image.Image) -> _Sprite:
     a = np.asarray(img.convert("RGBA"), dtype=np.float32)
-    alpha = a[..., 3:] / 255.0
-    return _Sprite(color=a[..., :3] * alpha, alpha=alpha)
+    return _Sprite(color=a[..., :3] * (a[..., 3:] / 255.0), alpha=a[..., 3:] / 255.0)
 
 
 def _blit(canvas: np.ndarray, sp: _Sprite, x: int, y: int) -> None:
@@ -125,9 +104,12 @@ def _blit(canvas: np.ndarray, sp: _Sprite, x: int, y: int) -> None:
     if x0 >= x1 or y0 >= y1:
         return
     region = canvas[y0:y1, x0:x1]
-    a = sp.alpha[y0 - y:y1 - y, x0 - x:x1 - x]
-    region *= 1.0 - a
+    region *= 1.0 - sp.alpha[y0 - y:y1 - y, x0 - x:x1 - x]
     region += sp.color[y0 - y:y1 - y, x0 - x:x1 - x]
+
+
+def _counts(slots: tuple[int, ...]) -> tuple[int, int]:
+    return slots.count(Obj.ONION), slots.count(Obj.TOMATO)
 
 
 def _soup_color(onions: int, tomatoes: int) -> RGB:
@@ -135,18 +117,17 @@ def _soup_color(onions: int, tomatoes: int) -> RGB:
     return tuple(round(o + (t - o) * f) for o, t in zip(SOUP_ONION, SOUP_TOMATO))
 
 
-# ---- food and tableware, drawn about a centre with a radius so crates, pots and hands share them ----
-
+# Food and tableware are drawn about a centre with a radius, so crates, pots, hands and icons share them.
 def _onion(p: _Pen, cx: float, cy: float, r: float) -> None:
     p.poly([(cx - r * 0.3, cy - r * 0.7), (cx, cy - r * 1.35), (cx + r * 0.3, cy - r * 0.7)], ONION_DARK)
     p.circle(cx, cy, r, ONION, ONION_DARK, r * 0.14)
-    p.line([(cx, cy - r * 0.8), (cx - r * 0.3, cy + r * 0.5)], ONION_DARK, r * 0.09)
-    p.line([(cx, cy - r * 0.8), (cx + r * 0.3, cy + r * 0.5)], ONION_DARK, r * 0.09)
+    for side in (-1, 1):
+        p.line([(cx, cy - r * 0.8), (cx + side * r * 0.3, cy + r * 0.5)], ONION_DARK, r * 0.09)
 
 
 def _tomato(p: _Pen, cx: float, cy: float, r: float) -> None:
     p.circle(cx, cy, r, TOMATO, TOMATO_DARK, r * 0.14)
-    p.circle(cx - r * 0.35, cy - r * 0.3, r * 0.22, (250, 140, 120))
+    p.circle(cx - r * 0.35, cy - r * 0.3, r * 0.22, TOMATO_SHINE)
     star = [(cx + r * (0.55 if k % 2 == 0 else 0.2) * np.cos(a), cy - r * 0.75 + r * (0.55 if k % 2 == 0 else 0.2)
              * np.sin(a) * 0.6) for k, a in enumerate(np.linspace(0, 2 * np.pi, 10, endpoint=False))]
     p.poly(star, LEAF)
@@ -185,8 +166,6 @@ def _item_sprite(code: int, tile: int, scale: float, onions: int = 0, tomatoes: 
     return p.sprite()
 
 
-# ---- static terrain ----
-
 def _counter(p: _Pen) -> None:
     p.rect(0, 0, 1, 1, WOOD_DARK)
     p.rect(0.03, 0.03, 0.97, 0.9, WOOD)
@@ -207,8 +186,7 @@ def _crate(p: _Pen, code: int) -> None:
 
 def _dish_stack(p: _Pen) -> None:
     _counter(p)
-    for k in range(4):
-        y = 0.66 - 0.09 * k
+    for y in (0.66, 0.57, 0.48, 0.39):   # the stack, bottom plate first
         p.ellipse(0.16, y - 0.16, 0.84, y + 0.16, PLATE, PLATE_RIM, 0.03)
     p.ellipse(0.3, 0.3, 0.7, 0.5, None, PLATE_RIM, 0.025)
 
@@ -217,9 +195,7 @@ def _serving(p: _Pen, out: Direction) -> None:
     p.rect(0, 0, 1, 1, SERVING_DARK)
     p.rect(0.06, 0.06, 0.94, 0.94, SERVING, SERVING_DARK, 0.03, 0.08)
     arrow = [(0.2, 0.42), (0.55, 0.42), (0.55, 0.26), (0.84, 0.5), (0.55, 0.74), (0.55, 0.58), (0.2, 0.58)]
-    turn = {Direction.EAST: lambda x, y: (x, y), Direction.WEST: lambda x, y: (1 - x, y),
-            Direction.SOUTH: lambda x, y: (y, x), Direction.NORTH: lambda x, y: (y, 1 - x)}[out]
-    p.poly([turn(x, y) for x, y in arrow], SERVING_ARROW, INK)
+    p.poly([TURN[out](x, y) for x, y in arrow], SERVING_ARROW, INK)
 
 
 def _pot_base(p: _Pen) -> None:
@@ -240,26 +216,24 @@ def _terrain_sprite(kind: int, tile: int, variant: int) -> _Sprite:
     if kind == Terrain.FLOOR:
         p.rect(0, 0, 1, 1, FLOOR_GROUT)
         p.rect(0.03, 0.03, 1, 1, FLOOR_COLORS[variant])
-    elif kind == Terrain.POT:
-        _pot_base(p)
-    elif kind in (Terrain.ONION_DISPENSER, Terrain.TOMATO_DISPENSER):
-        _crate(p, Obj.ONION if kind == Terrain.ONION_DISPENSER else Obj.TOMATO)
-    elif kind == Terrain.DISH_DISPENSER:
-        _dish_stack(p)
-    elif kind == Terrain.SERVING:
-        _serving(p, Direction(variant))
     else:
-        _counter(p)
+        {Terrain.POT: _pot_base, Terrain.DISH_DISPENSER: _dish_stack, Terrain.COUNTER: _counter,
+         Terrain.ONION_DISPENSER: lambda q: _crate(q, Obj.ONION),
+         Terrain.TOMATO_DISPENSER: lambda q: _crate(q, Obj.TOMATO),
+         Terrain.SERVING: lambda q: _serving(q, Direction(variant))}[Terrain(kind)](p)
     return p.sprite()
 
 
-def _serving_direction(layout: Layout, x: int, y: int) -> int:
-    """Soup leaves the kitchen, so the window's arrow points away from the floor next to it."""
-    for d, (dx, dy, opposite) in enumerate(((0, -1, 1), (0, 1, 0), (1, 0, 3), (-1, 0, 2))):
-        nx, ny = x + dx, y + dy
-        if 0 <= nx < layout.width and 0 <= ny < layout.height and layout.terrain[layout.cell(nx, ny)] == 0:
-            return opposite
-    return int(Direction.EAST)
+def _tile_variant(layout: Layout, cell: int) -> int:
+    """The floor's checker parity; for a serving window the direction pointing away from the floor
+    beside it, since soup leaves the kitchen."""
+    x, y = layout.xy(cell)
+    if layout.terrain[cell] == Terrain.SERVING:
+        for d, opposite in zip(Direction, (Direction.SOUTH, Direction.NORTH, Direction.WEST, Direction.EAST)):
+            if layout.terrain[layout.facing_cell[cell, d]] == Terrain.FLOOR:
+                return int(opposite)
+        return int(Direction.EAST)
+    return (x + y) % 2 if layout.terrain[cell] == Terrain.FLOOR else 0
 
 
 def _status_height(tile: int) -> int:
@@ -274,9 +248,7 @@ def _background(layout: Layout, tile: int) -> np.ndarray:
     canvas[h:] = STATUS_BACK
     for cell in range(layout.num_cells):
         x, y = layout.xy(cell)
-        kind = int(layout.terrain[cell])
-        variant = (x + y) % 2 if kind == Terrain.FLOOR else _serving_direction(layout, x, y) if kind == Terrain.SERVING else 0
-        _blit(canvas, _terrain_sprite(kind, tile, variant), x * tile, y * tile)
+        _blit(canvas, _terrain_sprite(int(layout.terrain[cell]), tile, _tile_variant(layout, cell)), x * tile, y * tile)
     for k, (no, nt) in enumerate(reversed(layout.orders)):   # wanted recipes, right-aligned on the bar
         size = _status_height(tile)
         if w - (k + 1) * size < w // 2:
@@ -286,8 +258,6 @@ def _background(layout: Layout, tile: int) -> np.ndarray:
     return canvas
 
 
-# ---- dynamic overlays ----
-
 @functools.lru_cache(maxsize=256)
 def _pot_sprite(tile: int, slots: tuple[int, ...], phase: int) -> _Sprite:
     """What is in a pot: 0 idle (loose ingredients), 1 cooking (soup with them in it), 2 ready (plus a tick)."""
@@ -295,7 +265,7 @@ def _pot_sprite(tile: int, slots: tuple[int, ...], phase: int) -> _Sprite:
     codes = [c for c in slots if c]
     (cx, cy) = POT_CENTER
     if phase and codes:
-        colour = _soup_color(codes.count(Obj.ONION), codes.count(Obj.TOMATO))
+        colour = _soup_color(*_counts(tuple(codes)))
         p.circle(cx, cy, POT_INNER, colour if phase == 2 else tuple(round(v * 0.8) for v in colour))
     for code, (x, y) in zip(codes, ING_SLOTS.get(len(codes), ())):
         _ingredient(p, code, x, y, 0.085 if phase else 0.1)
@@ -314,7 +284,7 @@ def _chef_body(p: _Pen, player: int, facing: Direction) -> None:
     if facing == Direction.SOUTH:
         for ex in (0.44, 0.56):
             p.circle(ex, 0.45, 0.022, INK)
-        p.circle(0.5, 0.5, 0.025, (226, 150, 120))
+        p.circle(0.5, 0.5, 0.025, NOSE)
     elif facing in (Direction.EAST, Direction.WEST):
         s = 1 if facing == Direction.EAST else -1
         p.circle(0.5 + s * 0.07, 0.44, 0.022, INK)
@@ -322,32 +292,24 @@ def _chef_body(p: _Pen, player: int, facing: Direction) -> None:
     p.rect(0.35, 0.25, 0.65, 0.33, HAT, HAT_SHADE, 0.015, 0.02)        # the toque: band and puffs
     for px in (0.39, 0.61, 0.5):
         p.circle(px, 0.2, 0.1, HAT, HAT_SHADE, 0.015)
-    tri = {Direction.NORTH: [(0.5, 0.0), (0.42, 0.09), (0.58, 0.09)],
-           Direction.SOUTH: [(0.5, 1.0), (0.42, 0.91), (0.58, 0.91)],
-           Direction.EAST: [(1.0, 0.5), (0.91, 0.42), (0.91, 0.58)],
-           Direction.WEST: [(0.0, 0.5), (0.09, 0.42), (0.09, 0.58)]}[facing]
-    p.poly(tri, dark, INK)
+    p.poly([TURN[facing](x, y) for x, y in ((1.0, 0.5), (0.87, 0.37), (0.87, 0.63))], dark, INK)   # facing mark
 
 
 @functools.lru_cache(maxsize=64)
 def _chef_sprite(player: int, facing: int, tile: int, hands: bool) -> _Sprite:
     """A chef seen from the front, hat on; ``hands`` is the layer drawn over a held item."""
-    p = _Pen(tile)
-    if not hands:
+    p, (hx, hy) = _Pen(tile), HELD_AT[Direction(facing)]
+    if hands:
+        for dx in (-0.13, 0.13) if facing in (Direction.NORTH, Direction.SOUTH) else (0.0,):
+            p.circle(hx + dx, hy + 0.05, 0.05, SKIN, INK, 0.015)
+    else:
         _chef_body(p, player, Direction(facing))
-        return p.sprite()
-    hx, hy = HELD_AT[Direction(facing)]
-    for dx in ((-0.13, 0.13) if facing in (Direction.NORTH, Direction.SOUTH) else (0.0,)):
-        p.circle(hx + dx, hy + 0.05, 0.05, SKIN, INK, 0.015)
     return p.sprite()
 
 
 @functools.lru_cache(maxsize=8)
 def _font(px: int) -> ImageFont.ImageFont | ImageFont.FreeTypeFont:
-    try:
-        return ImageFont.load_default(size=px)
-    except (TypeError, ImportError, OSError):   # old Pillow or no FreeType: the fixed bitmap font
-        return ImageFont.load_default()
+    return ImageFont.load_default(size=px)   # Pillow >= 10.1; without FreeType it is a fixed bitmap font
 
 
 @functools.lru_cache(maxsize=1024)
@@ -384,23 +346,20 @@ def render_rgb(layout: Layout, s: EngineState, index: int = 0, tile: int = 32, *
     if tile < 8:
         raise ValueError(f"tile must be at least 8 pixels, got {tile}")
     canvas = _background(layout, tile).copy()
-    obj, ings, ticks = s.obj[index], s.ings[index], s.tick[index]
-    for cell in np.flatnonzero(obj):
+    for cell in np.flatnonzero(s.obj[index]):
         x, y = layout.xy(cell)
-        slots = tuple(int(v) for v in ings[cell])
+        slots = tuple(int(v) for v in s.ings[index, cell])
         if layout.terrain[cell] == Terrain.POT:
-            _draw_pot(canvas, layout, x * tile, y * tile, tile, slots, int(ticks[cell]))
+            _draw_pot(canvas, layout, x * tile, y * tile, tile, slots, int(s.tick[index, cell]))
         else:
-            sp = _item_sprite(int(obj[cell]), tile, ITEM_SCALE, slots.count(Obj.ONION), slots.count(Obj.TOMATO))
-            _blit(canvas, sp, x * tile, y * tile)
+            _blit(canvas, _item_sprite(int(s.obj[index, cell]), tile, ITEM_SCALE, *_counts(slots)), x * tile, y * tile)
     for p in range(NUM_PLAYERS):
         x, y = layout.xy(s.pos[index, p])
         facing, held = int(s.facing[index, p]), int(s.held[index, p])
         _blit(canvas, _chef_sprite(p, facing, tile, False), x * tile, y * tile)
-        if held != Obj.NONE:
-            slots = tuple(int(v) for v in s.held_ings[index, p])
+        if held != Obj.NONE:   # drawn between the body and the hands, so the chef holds it
             hx, hy = HELD_AT[Direction(facing)]
-            sp = _item_sprite(held, tile, HELD_SCALE, slots.count(Obj.ONION), slots.count(Obj.TOMATO))
+            sp = _item_sprite(held, tile, HELD_SCALE, *_counts(tuple(int(v) for v in s.held_ings[index, p])))
             _blit(canvas, sp, x * tile + round((hx - 0.5) * tile), y * tile + round((hy - 0.5) * tile))
         _blit(canvas, _chef_sprite(p, facing, tile, True), x * tile, y * tile)
     parts = [f"Score {score}" if score is not None else "", f"Time {time_left}" if time_left is not None else ""]
@@ -412,24 +371,16 @@ def render_rgb(layout: Layout, s: EngineState, index: int = 0, tile: int = 32, *
 
 
 def _ansi_cell(layout: Layout, s: EngineState, index: int, cell: int, players: dict[int, int]) -> str:
+    """The text of one grid square: a player if one stands there, else terrain plus what lies on it."""
     if cell in players:
         p = players[cell]
-        held = int(s.held[index, p])
-        return ARROWS[int(s.facing[index, p])] + str(p) + ANSI_HELD.get(held, "")
-    kind = int(layout.terrain[cell])
-    text = TERRAIN_CHARS[kind]
-    code = int(s.obj[index, cell])
-    if code == Obj.SOUP:
-        tick = int(s.tick[index, cell])
-        body = "".join(ANSI_INGREDIENT[c] for c in s.ings[index, cell] if c)
-        if tick >= layout.cook_time:
-            body += "✓"
-        elif tick >= 0:
-            body += str(layout.cook_time - tick)
-        text += "{" + body + "}"
-    elif code != Obj.NONE:
-        text += ANSI_HELD[code]
-    return text
+        return ARROWS[int(s.facing[index, p])] + str(p) + ANSI_HELD.get(int(s.held[index, p]), "")
+    text, code, tick = TERRAIN_CHARS[layout.terrain[cell]], int(s.obj[index, cell]), int(s.tick[index, cell])
+    if code != Obj.SOUP:
+        return text + ANSI_HELD.get(code, "")
+    body = "".join(ANSI_INGREDIENT[c] for c in s.ings[index, cell] if c)
+    state = "✓" if tick >= layout.cook_time else str(layout.cook_time - tick) if tick >= 0 else ""
+    return text + "{" + body + state + "}"
 
 
 def render_ansi(layout: Layout, s: EngineState, index: int = 0) -> str:
