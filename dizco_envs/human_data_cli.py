@@ -24,6 +24,7 @@ from typing import Sequence
 import numpy as np
 
 from .human_data import HUMAN_LAYOUT_NAMES, SPLITS, Game, classify, convert, replay, save_games
+from .overcooked.constants import EVENT_TYPES
 from .overcooked.engine import step
 from .overcooked.layouts import load_layout
 from .overcooked.state_dict import from_state_dict, to_state_dict
@@ -138,7 +139,11 @@ def extract_pickles(sdist: Path, dest: Path) -> dict[str, Path]:
 
 
 def reference_disagreements(game: Game) -> list[int]:
-    """Steps t where the engine and ``overcooked`` 0.2.1 (old dynamics) disagree on states[t] -> t+1."""
+    """Steps t where the engine and ``overcooked`` 0.2.1 (old dynamics) disagree on states[t] -> t+1.
+
+    Compared: the next state (as ``classify`` sees it), timestep, per-player sparse and shaped
+    rewards, and the per-player event flags.
+    """
     from overcooked.mdp.overcooked_mdp import OvercookedGridworld, OvercookedState
 
     layout = load_layout(game.layout)
@@ -148,15 +153,18 @@ def reference_disagreements(game: Game) -> list[int]:
     bad = []
     for t in range(game.num_steps):
         s = from_state_dict(layout, game.states[t])
-        res = step(layout, s, game.joint_actions[t:t + 1].astype(np.int64))
+        res = step(layout, s, game.joint_actions[t:t + 1].astype(np.int64), track_events=True)
         ours = to_state_dict(layout, s, 0)
         ref_state, info = mdp.get_state_transition(OvercookedState.from_dict(game.states[t]),
                                                    [REF_ACTIONS[a] for a in game.joint_actions[t]])
         ref = ref_state.to_dict()
-        ref_soups = sum(info["sparse_reward_by_agent"]) // layout.recipe_value
-        ours_soups = int(res.sparse.sum()) // layout.recipe_value
-        if classify(layout, ours, ref, (ours_soups, ref_soups)) or ref["timestep"] != ours["timestep"] \
-                or sum(info["sparse_reward_by_agent"]) != int(res.sparse.sum()):
+        ref_sparse = [int(r) for r in info["sparse_reward_by_agent"]]
+        ref_events = np.array([info["event_infos"][name] for name in EVENT_TYPES], bool).T   # (2, E)
+        soups = (int(res.sparse.sum()) // layout.recipe_value, sum(ref_sparse) // layout.recipe_value)
+        if (classify(layout, ours, ref, soups) or ref["timestep"] != ours["timestep"]
+                or res.sparse[0].tolist() != ref_sparse
+                or res.shaped[0].tolist() != [int(r) for r in info["shaped_reward_by_agent"]]
+                or not np.array_equal(res.events[0], ref_events)):
             bad.append(t)
     return bad
 

@@ -4,8 +4,9 @@ The reference featurizer (overcooked_ai 1.1.0) needs numpy<2, so this runs in tw
 each in its own virtualenv, from the repository root:
 
 1. ``generate`` (project venv): states from our engine, random and goal-directed rollouts on
-   both layouts plus perturbed copies (random hands, counters, pots, positions) so that every
-   feature sees every case; written to the data file without features.
+   both shipped layouts and a test-only split kitchen (unreachable targets, tied distances),
+   plus perturbed copies (random hands, counters, pots) and one state per (cell, facing) of
+   player 0, so that every feature sees every case; written to the data file without features.
 2. ``featurize`` (a venv with ``overcooked_ai==1.1.0`` and numpy<2): reads the data file,
    builds each layout's reference MDP and ``MediumLevelActionManager(mdp, NO_COUNTERS_PARAMS)``
    (the default of ``OvercookedEnv``), and stores ``featurize_state(state, mlam, num_pots=2)``.
@@ -24,6 +25,13 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:   # phase 2 runs where the project cannot be imported
+    import numpy as np
+
+    from dizco_envs.overcooked.layouts import Layout
+    from dizco_envs.overcooked.state import EngineState
 
 DATA = Path(__file__).parent / "data" / "featurize_reference.json.gz"
 LAYOUTS = {"counter_circuit": "counter_circuit_o_1order", "multi_strategy": None}   # reference layout file
@@ -51,7 +59,7 @@ def _read() -> dict:
 
 # ---------------------------------------------------------------- phase 1: our engine
 
-def _policy(layout, s, rng, noise: float):
+def _policy(layout: Layout, s: EngineState, rng: np.random.Generator, noise: float) -> np.ndarray:
     """(B, 2) actions: head for a useful cell (ingredient -> pot, dish -> soup, soup -> window)."""
     import numpy as np
 
@@ -95,7 +103,7 @@ def _policy(layout, s, rng, noise: float):
     return out
 
 
-def _perturb(layout, s, rng) -> None:
+def _perturb(layout: Layout, s: EngineState, rng: np.random.Generator) -> None:
     """Scramble kitchen 0 of ``s`` in place: hands, counters, pots and positions, all valid."""
     import numpy as np
 
@@ -106,7 +114,7 @@ def _perturb(layout, s, rng) -> None:
         s.pos[0] = rng.choice(floor, size=2, replace=False)
         s.facing[0] = rng.integers(4, size=2)
 
-    def soup_slots(n: int):
+    def soup_slots(n: int) -> np.ndarray:
         slots = np.zeros(3, np.int8)
         slots[:n] = rng.choice([Obj.ONION, Obj.TOMATO], size=n)
         return slots
@@ -130,7 +138,7 @@ def _perturb(layout, s, rng) -> None:
             s.tick[0, c] = rng.integers(0, layout.cook_time + 1)
 
 
-def _sweep(layout, s, rng) -> list:
+def _sweep(layout: Layout, s: EngineState, rng: np.random.Generator) -> list[EngineState]:
     """One scrambled copy of ``s`` per (floor cell, facing) of player 0, so every motion state is seen."""
     import numpy as np
 
@@ -164,13 +172,13 @@ def generate(seed: int = 0) -> None:
         layouts[name] = {"grid": list(layout.grid), "orders": [["onion"] * no + ["tomato"] * nt
                                                                for no, nt in layout.orders]}
         sampled = []
-        for run, (noise, steps, every) in enumerate([(1.0, 200, 10)] * 2 + [(0.1, 400, 6)] * 4):
+        for noise, steps, every in [(1.0, 200, 10)] * 2 + [(0.1, 400, 6)] * 4:
             s = EngineState.initial(layout)
             for t in range(steps):
                 step(layout, s, _policy(layout, s, rng, noise))
                 if t % every == every - 1:
                     sampled.append(s.copy())
-        for k in range(60):
+        for _ in range(60):
             s = sampled[int(rng.integers(len(sampled)))].copy()
             _perturb(layout, s, rng)
             sampled.append(s)
@@ -213,13 +221,13 @@ def main() -> None:
     parser.add_argument("--ref-python", help="python of the reference venv (phase 'all')")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
+    if args.phase == "all" and not args.ref_python:
+        parser.error("phase 'all' needs --ref-python")
     if args.phase in ("generate", "all"):
         generate(args.seed)
     if args.phase == "featurize":
         featurize()
     if args.phase == "all":
-        if not args.ref_python:
-            parser.error("phase 'all' needs --ref-python")
         subprocess.run([args.ref_python, __file__, "featurize"], check=True)
 
 

@@ -84,8 +84,12 @@ def test_replay_names_each_kind_of_difference(games):
     t_soup = next(t for t, s in enumerate(g.states) if any(o["name"] == "soup" and o["cooking_tick"] > 0
                                                            for o in s["objects"]))
 
-    def move(s):
-        s["players"][0]["position"] = (s["players"][0]["position"][0], 3 - s["players"][0]["position"][1] % 2)
+    def move(s):   # onto another free floor cell, carrying what it holds
+        taken = {tuple(p["position"]) for p in s["players"]}
+        xy = next(c for c in [(1, 1), (6, 1), (1, 3), (6, 3)] if c not in taken)
+        s["players"][0]["position"] = xy
+        if s["players"][0]["held_object"] is not None:
+            s["players"][0]["held_object"]["position"] = xy
 
     def turn(s):
         s["players"][1]["orientation"] = (0, 1) if tuple(s["players"][1]["orientation"]) != (0, 1) else (0, -1)
