@@ -39,8 +39,9 @@ moves (4,774 moves into a non-floor cell turn the player in place, as in the ref
 collisions (177: both players stay, movers still turn), orientation after INTERACT (2,144,
 unchanged), frames dropped or duplicated (0). With the normalizations above, every one of the
 17,971 recorded transitions equals our engine's step, and the reference package agrees with the
-engine on all of them (``human_data_cli`` checks this) -- so ``MISMATCH_KINDS`` below are the
-named ways a replayed step *could* differ, and the measured count of each is 0.
+engine on all of them -- next state, sparse and shaped rewards, event flags (checked by
+``human_data_cli.reference_disagreements``). So ``MISMATCH_KINDS`` below are the named ways a
+replayed step *could* differ, and the measured count of each is 0.
 """
 from __future__ import annotations
 

@@ -23,7 +23,27 @@ from .overcooked.constants import DEFAULT_HORIZON, NUM_ACTIONS
 from .overcooked.observations import ObsType, encode, observation_space
 from .overcooked.vector import OvercookedVectorEnv
 
-PartnerFn = Callable[[np.ndarray], np.ndarray]   # (k, *partner_obs_shape) -> (k,) actions
+class PartnerViews:
+    """The partner seat's observations for this step, encoded lazily once per observation type."""
+
+    def __init__(self, kitchens: OvercookedVectorEnv, seats: np.ndarray, obs: np.ndarray | None):
+        self.kitchens, self.seats = kitchens, seats
+        self._rows = np.arange(kitchens.num_envs)
+        self._cache: dict[ObsType, np.ndarray] = {}
+        if obs is not None:
+            self._cache[kitchens.obs_type] = obs[self._rows, seats]
+
+    def __call__(self, obs_type: "ObsType | str") -> np.ndarray:
+        t = ObsType.parse(obs_type)
+        if t not in self._cache:
+            full = encode(self.kitchens.layout, self.kitchens.state, t, self.kitchens.horizon)
+            self._cache[t] = full[self._rows, self.seats]
+        return self._cache[t]
+
+
+# A partner maps the partner seat's views to (B,) actions; it may also define
+# ``episode_end(mask)`` to be told which kitchens finished (a population resamples there).
+PartnerFn = Callable[[PartnerViews], np.ndarray]
 
 
 class _OvercookedSB3Base(VecEnv):
@@ -103,13 +123,12 @@ class PartnerVecEnv(_OvercookedSB3Base):
     """One learning seat per kitchen against ``partner``; ``ego_seat`` 0, 1 or "alternate"."""
 
     def __init__(self, num_kitchens: int, partner: PartnerFn, layout: str = "counter_circuit",
-                 horizon: int = DEFAULT_HORIZON, obs_type: str = "lossless", partner_obs_type: str | None = None,
+                 horizon: int = DEFAULT_HORIZON, obs_type: str = "lossless",
                  ego_seat: int | str = "alternate", shaped_coef: float = 1.0):
         super().__init__(num_kitchens, num_kitchens, layout, horizon, obs_type, shaped_coef)
         if ego_seat not in (0, 1, "alternate"):
             raise ValueError(f"ego_seat must be 0, 1 or 'alternate', got {ego_seat!r}")
         self.partner = partner
-        self.partner_obs_type = ObsType.parse(partner_obs_type or obs_type)
         self.ego_seat = ego_seat
         # Alternating seats start half the kitchens on each side, so both seats are always trained.
         self.seats = (np.arange(num_kitchens) % 2) if ego_seat == "alternate" else np.full(num_kitchens, ego_seat)
@@ -120,12 +139,8 @@ class PartnerVecEnv(_OvercookedSB3Base):
         return obs[self._rows, self.seats]
 
     def _partner_actions(self, obs: np.ndarray) -> np.ndarray:
-        if self.partner_obs_type is self.kitchens.obs_type:
-            pobs = obs[self._rows, 1 - self.seats]
-        else:
-            pobs = encode(self.kitchens.layout, self.kitchens.state, self.partner_obs_type,
-                          self.kitchens.horizon)[self._rows, 1 - self.seats]
-        return np.asarray(self.partner(pobs), dtype=np.int64).reshape(-1)
+        views = PartnerViews(self.kitchens, 1 - self.seats, obs)
+        return np.asarray(self.partner(views), dtype=np.int64).reshape(-1)
 
     def reset(self) -> np.ndarray:
         self._obs = self.kitchens.reset(seed=getattr(self, "_seeds", [None])[0])
@@ -146,5 +161,7 @@ class PartnerVecEnv(_OvercookedSB3Base):
                             "ego_seat": int(self.seats[k])}
             if self.ego_seat == "alternate":
                 self.seats = np.where(done, 1 - self.seats, self.seats)
+            if hasattr(self.partner, "episode_end"):
+                self.partner.episode_end(done)
         self._obs = obs
         return self._ego_view(obs), rewards, done.copy(), infos

@@ -64,11 +64,12 @@ def test_selfplay_adapter_slots_and_rewards():
 def test_partner_adapter_alternates_seats_and_uses_partner():
     calls = []
 
-    def partner(obs):
+    def partner(views):
+        obs = views("featurized")
         calls.append(obs.shape)
         return np.full(len(obs), 5)
 
-    env = PartnerVecEnv(4, partner=partner, horizon=3, partner_obs_type="featurized")
+    env = PartnerVecEnv(4, partner=partner, horizon=3)
     env.reset()
     seats_before = env.seats.copy()
     assert set(seats_before) == {0, 1}

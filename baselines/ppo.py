@@ -1,0 +1,233 @@
+"""PPO for Overcooked with Stable-Baselines3 on the batched engine, readable top to bottom.
+
+    python -m baselines.ppo --layout counter_circuit --seed 0 --name sp_s0
+    python -m baselines.ppo --layout counter_circuit --partners fcp_pool --name fcp
+
+Self-play (no ``--partners``) puts both seats of every kitchen in the vector (one shared policy).
+With ``--partners P`` the learner plays one seat (alternating each episode) against partners
+drawn, per kitchen and episode, from the population P (``baselines.populations``).
+The standard shaped reward is annealed linearly to 0 over ``shaping_frac`` of training.
+
+Resumable: the SB3 model and progress are saved atomically to ``runs/<layout>/<name>/`` every
+``checkpoint_every`` steps; rerunning the same command continues from there. Actors are
+exported to ``baselines/checkpoints/<layout>/`` at the fractions in ``snapshots`` (FCP uses
+init / mid / final), each recording the command and config that made it.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import shlex
+import sys
+import time
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback
+
+from dizco_envs.sb3_vec import PartnerVecEnv, SelfPlayVecEnv
+
+from .neural import ActorMeta, MlpActor, save_actor
+
+CHECKPOINTS = Path(__file__).resolve().parent / "checkpoints"
+RUNS = Path("runs")
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    layout: str = "counter_circuit"
+    name: str = "sp_s0"
+    seed: int = 0
+    partners: str = ""                 # population name; empty = self-play
+    total_steps: int = 2_000_000       # learner samples (self-play: 2 per kitchen step)
+    num_kitchens: int = 32
+    n_steps: int = 200                 # rollout length per slot (half an episode)
+    batch_size: int = 3200
+    n_epochs: int = 4
+    learning_rate: float = 5e-4
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    ent_coef: float = 0.01
+    vf_coef: float = 0.5
+    hidden: tuple[int, ...] = (128, 128)
+    shaping_frac: float = 0.5          # shaped-reward weight goes 1 -> 0 over this fraction
+    snapshots: tuple[float, ...] = (0.0, 0.5, 1.0)
+    checkpoint_every: int = 200_000
+    torch_threads: int = 1
+    kind: str = "ppo"
+
+
+def export_actor(model: PPO, cfg: PPOConfig, tag: str, stats: dict) -> Path:
+    """Copy the SB3 policy's actor (flatten -> policy MLP -> action head) into a shippable MlpActor."""
+    obs_shape = tuple(model.observation_space.shape)
+    actor = MlpActor(int(np.prod(obs_shape)), cfg.hidden, activation="tanh")
+    policy = model.policy
+    linears = [m for m in policy.mlp_extractor.policy_net if isinstance(m, torch.nn.Linear)]
+    ours = [m for m in actor.body if isinstance(m, torch.nn.Linear)]
+    with torch.no_grad():
+        for src, dst in zip(linears, ours):
+            dst.weight.copy_(src.weight)
+            dst.bias.copy_(src.bias)
+        actor.head.weight.copy_(policy.action_net.weight)
+        actor.head.bias.copy_(policy.action_net.bias)
+    name = cfg.name if tag == "final" else f"{cfg.name}_{tag}"
+    meta = ActorMeta(name=name, layout=cfg.layout, obs_type="lossless", obs_shape=obs_shape, hidden=cfg.hidden,
+                     activation="tanh", kind=cfg.kind, command=command_line(cfg),
+                     config=asdict(cfg), stats=stats)
+    stem = CHECKPOINTS / cfg.layout / name
+    save_actor(actor, meta, stem)
+    return stem
+
+
+def command_line(cfg: PPOConfig) -> str:
+    defaults = PPOConfig()
+    args = ["python", "-m", "baselines.ppo"]
+    for f in fields(cfg):
+        value = getattr(cfg, f.name)
+        if value != getattr(defaults, f.name) or f.name in ("layout", "name"):
+            flag = "--" + f.name.replace("_", "-")
+            args += [flag] + ([str(v) for v in value] if isinstance(value, tuple) else [str(value)])
+    return shlex.join(args)
+
+
+class Progress(BaseCallback):
+    """Anneals shaping, logs episode returns, checkpoints, and exports snapshots."""
+
+    def __init__(self, cfg: PPOConfig, run_dir: Path, done_snapshots: set[str]):
+        super().__init__()
+        self.cfg, self.run_dir, self.done_snapshots = cfg, run_dir, done_snapshots
+        self.returns: list[float] = []
+        self.last_ckpt = 0
+        self.log = run_dir / "progress.csv"
+        self.bar = None
+
+    def _on_training_start(self) -> None:
+        from tqdm import tqdm
+        self.bar = tqdm(total=self.cfg.total_steps, initial=self.num_timesteps, unit="step",
+                        desc=f"{self.cfg.layout}/{self.cfg.name}", mininterval=5)
+        self.last_ckpt = self.num_timesteps
+
+    def _on_step(self) -> bool:
+        t = self.num_timesteps
+        frac = t / self.cfg.total_steps
+        self.training_env.set_attr("shaped_coef", max(0.0, 1.0 - frac / max(self.cfg.shaping_frac, 1e-9)))
+        for info in self.locals["infos"]:
+            if "episode" in info:
+                self.returns.append(info["episode"]["r"])
+        self.bar.update(t - self.bar.n)
+        for f in self.cfg.snapshots:
+            tag = {0.0: "init", 1.0: "final"}.get(f, "mid" if f == 0.5 else f"p{int(f * 100)}")
+            if tag not in self.done_snapshots and frac >= f and tag != "final":
+                export_actor(self.model, self.cfg, tag, {"timesteps": t, "mean_return": self.mean_return()})
+                self.done_snapshots.add(tag)
+        if t - self.last_ckpt >= self.cfg.checkpoint_every:
+            self.save()
+        return True
+
+    def mean_return(self) -> float:
+        # Self-play reports each episode once per seat; the mean is unaffected.
+        return float(np.mean(self.returns[-64:])) if self.returns else 0.0
+
+    def _on_rollout_end(self) -> None:
+        new_file = not self.log.exists()
+        with self.log.open("a", newline="") as f:
+            w = csv.writer(f)
+            if new_file:
+                w.writerow(["timesteps", "mean_sparse_return", "shaped_coef", "wall_s"])
+            w.writerow([self.num_timesteps, round(self.mean_return(), 3),
+                        round(self.training_env.get_attr("shaped_coef")[0], 4), round(time.time(), 1)])
+
+    def save(self) -> None:
+        tmp = self.run_dir / "model.tmp.zip"
+        self.model.save(tmp)
+        os.replace(tmp, self.run_dir / "model.zip")
+        state = {"timesteps": self.num_timesteps, "snapshots": sorted(self.done_snapshots)}
+        (self.run_dir / "state.tmp.json").write_text(json.dumps(state))
+        os.replace(self.run_dir / "state.tmp.json", self.run_dir / "state.json")
+        self.last_ckpt = self.num_timesteps
+
+    def _on_training_end(self) -> None:
+        self.bar.close()
+
+
+def make_env(cfg: PPOConfig):
+    if not cfg.partners:
+        return SelfPlayVecEnv(cfg.num_kitchens, layout=cfg.layout)
+    from .populations import load_population_partner
+    partner = load_population_partner(cfg.partners, cfg.layout, cfg.num_kitchens, seed=cfg.seed)
+    return PartnerVecEnv(cfg.num_kitchens, partner=partner, layout=cfg.layout)
+
+
+def train(cfg: PPOConfig) -> Path:
+    torch.set_num_threads(cfg.torch_threads)
+    run_dir = RUNS / cfg.layout / cfg.name
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "config.json").write_text(json.dumps(asdict(cfg), indent=1))
+    env = make_env(cfg)
+    done: set[str] = set()
+    if (run_dir / "model.zip").exists() and (run_dir / "state.json").exists():
+        state = json.loads((run_dir / "state.json").read_text())
+        model = PPO.load(run_dir / "model.zip", env=env, device="cpu")
+        done = set(state["snapshots"])
+        print(f"resuming {cfg.name} at {model.num_timesteps} steps")
+    else:
+        model = PPO("MlpPolicy", env, n_steps=cfg.n_steps, batch_size=cfg.batch_size, n_epochs=cfg.n_epochs,
+                    learning_rate=cfg.learning_rate, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda,
+                    clip_range=cfg.clip_range, ent_coef=cfg.ent_coef, vf_coef=cfg.vf_coef, seed=cfg.seed,
+                    policy_kwargs={"net_arch": list(cfg.hidden)}, device="cpu", verbose=0)
+    callback = Progress(cfg, run_dir, done)
+    remaining = cfg.total_steps - model.num_timesteps
+    if remaining > 0:
+        model.learn(remaining, callback=callback, reset_num_timesteps=False)
+    callback.save()
+    if (run_dir / "progress.csv").exists():
+        plot_curve(run_dir / "progress.csv", run_dir / "learning_curve.png", cfg.name)
+    return export_actor(model, cfg, "final", {"timesteps": model.num_timesteps,
+                                              "mean_return": callback.mean_return()})
+
+
+def plot_curve(csv_path: Path, png: Path, title: str) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    rows = list(csv.DictReader(csv_path.open()))
+    t = [int(r["timesteps"]) for r in rows]
+    r = [float(r["mean_sparse_return"]) for r in rows]
+    fig, ax = plt.subplots(figsize=(5, 3))
+    ax.plot(t, r)
+    ax.set_xlabel("learner samples")
+    ax.set_ylabel("episode sparse return")
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(png, dpi=100)
+    plt.close(fig)
+
+
+def parse_args(argv: list[str] | None = None) -> PPOConfig:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    for f in fields(PPOConfig):
+        default = f.default
+        flag = "--" + f.name.replace("_", "-")
+        if isinstance(default, tuple):
+            parser.add_argument(flag, type=type(default[0]), nargs="+", default=list(default))
+        else:
+            parser.add_argument(flag, type=type(default), default=default)
+    ns = vars(parser.parse_args(argv))
+    return PPOConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in ns.items()})
+
+
+def main(argv: list[str] | None = None) -> int:
+    cfg = parse_args(argv)
+    stem = train(cfg)
+    print(f"exported {stem}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
