@@ -110,6 +110,8 @@ def load_actor(path_stem: Path, layout: str | None = None) -> tuple[MlpActor, Ac
 class NeuralPolicy(PolicyBase):
     """Plays by sampling from (or taking the argmax of) an MlpActor's action distribution."""
 
+    stateless = True
+
     def __init__(self, actor: MlpActor, meta: ActorMeta, stochastic: bool = True, seed: int | None = None):
         self.actor, self.meta = actor, meta
         self.name = meta.name

@@ -35,6 +35,7 @@ class PolicyBase:
     name: str = "policy"
     obs_type: ObsType = ObsType.LOSSLESS
     obs_shape: tuple[int, ...] | None = None   # checked when set
+    stateless: bool = False   # True: act_batch rows may be any subset of kitchens (no per-row memory)
 
     def reset(self) -> None:
         pass

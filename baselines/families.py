@@ -1,0 +1,66 @@
+"""One command per family of trained policies; each rebuilds its checkpoints from scratch.
+
+    python -m baselines.families selfplay --layout counter_circuit
+    python -m baselines.families fcp --layout counter_circuit      # needs the self-play family
+    python -m baselines.families ppo_bc --layout counter_circuit   # needs bc_train
+    python -m baselines.families expert --layout counter_circuit   # needs the training population
+
+Runs are resumable (see ``baselines.ppo``): rerunning a family continues unfinished runs and
+skips finished ones. Budgets are in learner samples; wall times on a 2-core machine at about
+14,000 samples/s (self-play) are in each family's description.
+"""
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass, replace
+from typing import Callable
+
+from .ppo import PPOConfig, train
+
+SELFPLAY_SEEDS = (0, 1, 2)
+SP_STEPS = 8_000_000
+
+
+@dataclass(frozen=True)
+class Family:
+    description: str
+    configs: Callable[[str], list[PPOConfig]]
+
+
+BASE = PPOConfig(num_kitchens=64, batch_size=6400)
+
+
+def _selfplay(layout: str) -> list[PPOConfig]:
+    return [replace(BASE, layout=layout, name=f"sp_s{s}", seed=s, total_steps=SP_STEPS) for s in SELFPLAY_SEEDS]
+
+
+def _vs_pool(name: str, pool: str, steps: int, seed: int = 100) -> Callable[[str], list[PPOConfig]]:
+    def configs(layout: str) -> list[PPOConfig]:
+        return [replace(BASE, layout=layout, name=name, seed=seed, partners=pool, total_steps=steps,
+                        snapshots=(1.0,))]
+    return configs
+
+
+FAMILIES: dict[str, Family] = {
+    "selfplay": Family(f"{len(SELFPLAY_SEEDS)} self-play seeds x {SP_STEPS:,} samples (~10 min each)", _selfplay),
+    "fcp": Family("FCP: best response to the self-play seeds' init/mid/final checkpoints",
+                  _vs_pool("fcp", "fcp_pool", 6_000_000)),
+    "ppo_bc": Family("PPO_BC (Carroll et al. 2019): best response to bc_train", _vs_pool("ppo_bc", "bc_train", 6_000_000)),
+    "expert": Family("the expert cooperator: best response to the whole training population",
+                     _vs_pool("expert", "training_population", 8_000_000)),
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("family", choices=sorted(FAMILIES))
+    parser.add_argument("--layout", default="counter_circuit")
+    args = parser.parse_args(argv)
+    for cfg in FAMILIES[args.family].configs(args.layout):
+        print(f"== {args.family}: {cfg.layout}/{cfg.name}")
+        train(cfg)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,100 @@
+"""Partner populations: a pool of fixed policies playing the partner seat of a batch of kitchens.
+
+Each kitchen is assigned one member of the pool for a whole episode; when the episode ends
+the kitchen draws a new member (uniformly, or by priority weights for MEP-style prioritized
+sampling). Members are grouped per call so each acts once on all its kitchens.
+
+Named pools (``POOLS``) say which shipped policies make a pool, so a training command names a
+pool rather than listing checkpoints; ``load_population_partner`` builds one for a layout.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import numpy as np
+
+from dizco_envs.sb3_vec import PartnerViews
+
+from .policy import Policy
+
+
+class PopulationPartner:
+    """Partner function for ``PartnerVecEnv``: per-kitchen members, resampled at episode ends."""
+
+    def __init__(self, members: Sequence[Policy], num_kitchens: int, seed: int = 0,
+                 weights: Sequence[float] | None = None):
+        if not members:
+            raise ValueError("a population needs at least one member")
+        self.members = list(members)
+        self.rng = np.random.default_rng(seed)
+        self.weights = None if weights is None else np.asarray(weights, float) / np.sum(weights)
+        self.assignment = self._draw(num_kitchens)
+        for k, m in enumerate(self.members):
+            if hasattr(m, "seed"):
+                m.seed(seed * 1000 + k)
+            m.reset()
+
+    def _draw(self, n: int) -> np.ndarray:
+        return self.rng.choice(len(self.members), size=n, p=self.weights)
+
+    def set_weights(self, weights: Sequence[float]) -> None:
+        self.weights = np.asarray(weights, float) / np.sum(weights)
+
+    def __call__(self, views: PartnerViews) -> np.ndarray:
+        actions = np.zeros(len(self.assignment), np.int64)
+        for k in np.unique(self.assignment):
+            rows = np.flatnonzero(self.assignment == k)
+            member = self.members[k]
+            obs = views(member.obs_type)
+            if getattr(member, "stateless", False):
+                actions[rows] = member.act_batch(obs[rows])
+            else:
+                # A stateful member keeps per-row memory: it sees every kitchen so row k stays kitchen k.
+                actions[rows] = member.act_batch(obs)[rows]
+        return actions
+
+    def episode_end(self, done: np.ndarray) -> None:
+        idx = np.flatnonzero(done)
+        if idx.size:
+            self.assignment[idx] = self._draw(idx.size)
+            for m in self.members:
+                if hasattr(m, "reset_rows"):
+                    m.reset_rows(idx)
+
+
+@dataclass(frozen=True)
+class Pool:
+    """A named pool: a predicate over the layout's shipped policy names."""
+
+    description: str
+    select: Callable[[list[str]], list[str]]
+
+
+def _fcp_pool(names: list[str]) -> list[str]:
+    # FCP (Strouse et al. 2021): every self-play seed at its init, mid and final checkpoints.
+    return sorted(n for n in names if n.startswith("sp_s"))
+
+
+def _training_population(names: list[str]) -> list[str]:
+    from .registry import training_population_names
+    return training_population_names(names)
+
+
+POOLS: dict[str, Pool] = {
+    "fcp_pool": Pool("self-play seeds at init, mid and final checkpoints", _fcp_pool),
+    "bc_train": Pool("the BC policy of the train split of the human data", lambda names: ["bc_train"]),
+    "training_population": Pool("the whole training population of the manifest", _training_population),
+}
+
+
+def load_population_partner(pool: str, layout: str, num_kitchens: int, seed: int = 0) -> PopulationPartner:
+    from .registry import available, load
+    if pool not in POOLS:
+        raise ValueError(f"unknown pool {pool!r}; valid pools: {', '.join(POOLS)}")
+    names = POOLS[pool].select(available(layout))
+    if "human_proxy" in names:
+        raise ValueError("the human proxy is held out: it never joins a training pool")
+    if not names:
+        raise ValueError(f"pool {pool!r} is empty on layout {layout!r}: train its members first")
+    return PopulationPartner([load(n, layout=layout) for n in names], num_kitchens, seed=seed)
