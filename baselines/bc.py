@@ -209,15 +209,15 @@ class BCPolicy(NeuralPolicy):
         self._steps = np.zeros(0, np.int64)                         # steps seen since the row's reset
 
     def reset_rows(self, rows: np.ndarray) -> None:
-        """Forget the history of the given kitchens (an index or boolean mask)."""
-        self._steps[rows] = 0
+        """Forget the history of the given kitchens (an index or boolean mask), e.g. after an auto-reset."""
+        if self._steps.size:   # nothing to forget before the first act_batch
+            self._steps[rows] = 0
 
     @torch.no_grad()
     def act_batch(self, observations: np.ndarray) -> np.ndarray:
         obs = self._check(observations, batched=True)
         b = len(obs)
-        if b != len(self._steps):
-            self.reset()
+        if b != len(self._steps):   # a new batch shape: a new set of kitchens
             self._poses = np.zeros((b, self.stuck_time, 3), np.int64)
             self._acts = np.zeros((b, self.stuck_time), np.int64)
             self._steps = np.zeros(b, np.int64)
@@ -303,17 +303,31 @@ def evaluate_layout(layout: str, root: Path = CHECKPOINTS, episodes: int = 20, s
             "horizon": 400, "episodes_per_seat": episodes, "seed": seed}
 
 
+def record_evaluation(root: Path = CHECKPOINTS, layouts: tuple[str, ...] = (HUMAN_LAYOUT, *TRANSFER_LAYOUTS)
+                      ) -> dict[str, Any]:
+    """Evaluate the BC pair per layout and write the result into both checkpoints' stats.
+
+    Run after every (re)build, so a checkpoint's ``stats["evaluation"]`` always describes the
+    weights now on disk; skipped for a layout that lacks one of the pair.
+    """
+    out: dict[str, Any] = {}
+    for layout in layouts:
+        stems = [Path(root) / layout / name for name in DEFAULT_NAMES.values()]
+        if not all(stem.with_suffix(".json").exists() for stem in stems):
+            continue
+        out[layout] = ev = evaluate_layout(layout, root)
+        for stem in stems:
+            actor, meta = load_actor(stem, layout=layout)
+            save_actor(actor, replace(meta, stats={**meta.stats, "evaluation": ev}), stem)
+    return out
+
+
 def build_all(cfg: BCConfig, command: str, root: Path = CHECKPOINTS, progress: bool = True) -> dict[str, Any]:
     """Both splits, every layout, then the pair evaluation written into each checkpoint's stats."""
     report: dict[str, Any] = {}
     for split, name in DEFAULT_NAMES.items():
         report[name] = build_checkpoint(replace(cfg, split=split), name, command, root, progress)[1]
-    for layout in (cfg.layout, *TRANSFER_LAYOUTS):
-        ev = evaluate_layout(layout, root)
-        report[f"evaluation/{layout}"] = ev
-        for name in DEFAULT_NAMES.values():
-            actor, meta = load_actor(root / layout / name, layout=layout)
-            save_actor(actor, replace(meta, stats={**meta.stats, "evaluation": ev}), root / layout / name)
+    report.update({f"evaluation/{k}": v for k, v in record_evaluation(root).items()})
     return report
 
 
@@ -329,15 +343,20 @@ def main(argv: list[str] | None = None) -> None:
     args = p.parse_args(argv)
     torch.set_num_threads(1)   # the recipe is tiny; one thread keeps it deterministic and out of the way
     cfg = BCConfig(split=args.split, seed=args.seed, epochs=args.epochs)
-    command = shlex.join(["python", "-m", "baselines.bc", *argv])
+    # The rebuild command; --no-progress changes no output, so it is left out.
+    command = shlex.join(["python", "-m", "baselines.bc", *(a for a in argv if a != "--no-progress")])
     if args.all:
         report = build_all(cfg, command, progress=not args.no_progress)
         for key, value in report.items():
             value = {k: v for k, v in value.items() if k != "history"}
             print(f"{key}: {value}")
     else:
-        stats = build_checkpoint(cfg, args.name or DEFAULT_NAMES[args.split], command, progress=not args.no_progress)[1]
+        name = args.name or DEFAULT_NAMES[args.split]
+        stats = build_checkpoint(cfg, name, command, progress=not args.no_progress)[1]
         print({k: v for k, v in stats.items() if k != "history"})
+        if name == DEFAULT_NAMES[args.split]:   # a renamed experiment leaves the shipped pair alone
+            for layout, ev in record_evaluation().items():
+                print(f"evaluation/{layout}: {ev}")
 
 
 if __name__ == "__main__":

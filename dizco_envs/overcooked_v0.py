@@ -21,7 +21,9 @@ from pettingzoo import ParallelEnv
 
 from .overcooked import engine
 from .overcooked.constants import DEFAULT_HORIZON, EVENT_TYPES, NUM_ACTIONS, NUM_PLAYERS
+from .overcooked.kernel import step_encode_kernel
 from .overcooked.layouts import Layout, load_layout
+from .overcooked.lossless import ITEM_CHANNEL, NUM_CHANNELS, base_planes
 from .overcooked.observations import ObsType, encode, observation_space
 from .overcooked.state import EngineState
 from .overcooked.state_dict import from_state_dict, to_state_dict
@@ -55,6 +57,10 @@ class OvercookedParallelEnv(ParallelEnv):
         self._state = EngineState.initial(self.layout)
         self._score = 0
         self.np_random = np.random.default_rng()
+        # Reused every step: one kitchen is stepped at a time, so allocation would dominate.
+        self._joint = np.zeros((1, NUM_PLAYERS), np.int64)
+        self._result = engine.StepResult(np.zeros((1, NUM_PLAYERS), np.int64), np.zeros((1, NUM_PLAYERS), np.int64),
+                                         np.zeros((1, NUM_PLAYERS, len(EVENT_TYPES)), bool))
 
     # -- spaces -----------------------------------------------------------------------------
     def _check_agent(self, agent: str) -> None:
@@ -97,26 +103,35 @@ class OvercookedParallelEnv(ParallelEnv):
         missing = [a for a in AGENTS if a not in actions]
         if missing:
             raise KeyError(f"actions missing for agent(s) {missing}; the env needs one action per agent")
-        joint = np.array([[self._action(a, actions[a]) for a in AGENTS]], np.int64)
-        result = engine.step(self.layout, self._state, joint, track_events=True, validate=False)
-        team = int(result.sparse.sum())
+        joint = self._joint
+        joint[0, 0] = self._action(AGENTS[0], actions[AGENTS[0]])
+        joint[0, 1] = self._action(AGENTS[1], actions[AGENTS[1]])
+        result = self._result
+        if self.obs_type is ObsType.LOSSLESS:
+            obs = self._step_and_encode(joint)
+        else:
+            engine.step(self.layout, self._state, joint, track_events=True, validate=False, out=result)
+            obs = self._observe()
+        sparse, shaped = result.sparse[0].tolist(), result.shaped[0].tolist()
+        team = sparse[0] + sparse[1]
         self._score += team
         done = bool(self._state.timestep[0] >= self.horizon)
-        obs = self._observe()
-        rewards = {a: float(team) for a in AGENTS}
-        terms = {a: False for a in AGENTS}
-        truncs = {a: done for a in AGENTS}
-        infos = {}
-        for p, a in enumerate(AGENTS):
-            fired = np.flatnonzero(result.events[0, p])
-            infos[a] = {"shaped_reward": int(result.shaped[0, p]), "sparse_reward": int(result.sparse[0, p]),
-                        "events": tuple(EVENT_TYPES[k] for k in fired)}
+        reward = float(team)
+        fired: tuple[list, list] = ([], [])
+        if result.events.any():
+            for p, k in zip(*np.nonzero(result.events[0])):
+                fired[p].append(EVENT_TYPES[k])
+        a0, a1 = AGENTS
+        infos = {a0: {"shaped_reward": shaped[0], "sparse_reward": sparse[0], "events": tuple(fired[0])},
+                 a1: {"shaped_reward": shaped[1], "sparse_reward": sparse[1], "events": tuple(fired[1])}}
         if done:
             self.agents = []
-        return obs, rewards, terms, truncs, infos
+        return obs, {a0: reward, a1: reward}, {a0: False, a1: False}, {a0: done, a1: done}, infos
 
     @staticmethod
     def _action(agent: str, value: Any) -> int:
+        if type(value) is int and 0 <= value < NUM_ACTIONS:   # the common case, checked cheaply
+            return value
         try:
             a = int(value)
         except (TypeError, ValueError):
@@ -126,9 +141,20 @@ class OvercookedParallelEnv(ParallelEnv):
                              "(NORTH, SOUTH, EAST, WEST, STAY, INTERACT)")
         return a
 
+    def _step_and_encode(self, joint: np.ndarray) -> dict[str, np.ndarray]:
+        """The engine step and the lossless encoding in one compiled call (the hot path)."""
+        lay, s, r = self.layout, self._state, self._result
+        out = np.empty((1, NUM_PLAYERS, lay.num_cells, NUM_CHANNELS), np.float32)
+        step_encode_kernel(lay.terrain, lay.facing_cell, lay.move_table, lay.order_value, lay.best_value,
+                           lay.pot_cells, lay.counter_cells, lay.cook_time, s.pos, s.facing, s.held, s.held_ings,
+                           s.held_tick, s.obj, s.ings, s.tick, s.timestep, joint, r.sparse, r.shaped, r.events,
+                           True, base_planes(lay), self.horizon, ITEM_CHANNEL, out)
+        obs = out.reshape(NUM_PLAYERS, lay.width, lay.height, NUM_CHANNELS)
+        return {AGENTS[0]: obs[0], AGENTS[1]: obs[1]}
+
     def _observe(self) -> dict[str, np.ndarray]:
         obs = encode(self.layout, self._state, self.obs_type, self.horizon)[0]
-        return {a: obs[p] for p, a in enumerate(AGENTS)}
+        return {AGENTS[0]: obs[0], AGENTS[1]: obs[1]}
 
     # -- state access -----------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:

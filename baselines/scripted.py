@@ -1,0 +1,424 @@
+"""Scripted partners with distinct, recognisable styles, written against the kitchen state.
+
+Why: zero-shot coordination is measured against partners the agent never trained with, and
+a handful of hand-written styles (an onion cook, a tomato cook, a dish runner, a counter
+passer, a lazy and a noisy player) give cheap, reproducible, clearly different partners.
+
+Each policy decodes its lossless observation (``dizco_envs.overcooked.decode``; the ego is
+player 0 of the decoded state) and, per kitchen, picks a target cell to use:
+
+- holding something: a soup goes to the serving window, a dish to the cooking or ready soup
+  nearest to done, an ingredient to the fullest pot that still leads to an order (so a pot of
+  onions gets onions where the layout orders pure soups); with no such place, the item goes on
+  the nearest free counter; a counter passer drops items on a central counter instead of
+  walking around, when that is much shorter;
+- empty hands: the style's task priorities (fetch a soup left on a counter, fill pots, fetch a
+  dish for a cooking soup), each counting what the partner already carries, and taking items
+  left on counters before new ones from dispensers.
+
+It steers with ``navigation.approach_table``; when the partner stands in the way it takes the
+shortest path around the partner, or steps aside at random when there is none, and after a
+collision it makes a random move so that two players never lock each other in.
+
+One ``ScriptedPolicy`` keeps memory per row (kitchen k is row k until ``reset()``), so each
+seat needs its own instance. ``seed(seed)`` makes its random choices reproducible.
+"""
+from __future__ import annotations
+
+import functools
+from collections import deque
+from dataclasses import dataclass, field
+from enum import Enum
+from types import MappingProxyType
+
+import numpy as np
+
+from dizco_envs.overcooked.constants import MAX_INGREDIENTS, NUM_ACTIONS, Action, Obj, Terrain
+from dizco_envs.overcooked.decode import decode_lossless
+from dizco_envs.overcooked.layouts import Layout, load_layout
+from dizco_envs.overcooked.lossless import NUM_CHANNELS
+from dizco_envs.overcooked.navigation import UNREACHABLE, approach_table, floor_distances
+from dizco_envs.overcooked.observations import ObsType
+from dizco_envs.overcooked.state import EngineState
+
+from .policy import PolicyBase
+
+PASS_MARGIN = 4           # pass an item when the counter is at least this many steps closer than its use
+PASS_MIN_DETOUR = 4       # a pass counter joins floor cells at least this far apart by walking
+PASS_PATIENCE = 15        # steps a passer leaves its passed item to the partner before using it itself
+DETOUR_SLACK = 2          # go round a partner in the way when that costs at most this many extra steps
+MAX_WAIT = 3              # otherwise wait up to this many steps (drawn at random) for it to move...
+DETOUR_COMMIT = 3         # ...then go round the long way, keeping to it for this many steps
+EGO, PARTNER = 0, 1
+MOVES = (Action.NORTH, Action.SOUTH, Action.EAST, Action.WEST)
+STAY, INTERACT = int(Action.STAY), int(Action.INTERACT)
+_INGREDIENT_DELTA = {Obj.ONION: (1, 0), Obj.TOMATO: (0, 1)}
+_DISPENSER_OF = {Obj.ONION: Terrain.ONION_DISPENSER, Obj.TOMATO: Terrain.TOMATO_DISPENSER,
+                 Obj.DISH: Terrain.DISH_DISPENSER}
+
+
+class Task(Enum):
+    """What a player with empty hands can set out to do."""
+
+    FETCH_SOUP = "fetch a ready soup left on a counter"
+    FILL = "fetch an ingredient for a pot"
+    PLATE = "fetch a dish for a cooking or ready soup"
+
+
+@dataclass(frozen=True)
+class ScriptedStyle:
+    """The knobs that make a style: what it cooks, what it does first, how it errs."""
+
+    name: str
+    summary: str
+    ingredients: tuple[Obj, ...] = (Obj.ONION, Obj.TOMATO)    # preference order, where pots accept it
+    priorities: tuple[Task, ...] = (Task.FETCH_SOUP, Task.FILL, Task.PLATE)
+    passes_items: bool = False          # drop ingredients and dishes on central counters for the partner
+    random_action_prob: float = 0.0     # chance per step of a uniformly random action
+    idle_start_prob: float = 0.0        # chance per step of starting an idle spell
+    idle_steps: tuple[int, int] = (0, 0)   # length range (inclusive) of an idle spell
+
+
+SCRIPTED_STYLES: MappingProxyType[str, ScriptedStyle] = MappingProxyType({s.name: s for s in (
+    ScriptedStyle("onion_first", "fills pots with onions, then fetches dishes and serves"),
+    ScriptedStyle("tomato_first", "fills pots with tomatoes where there is a tomato dispenser, else onions",
+                  ingredients=(Obj.TOMATO, Obj.ONION)),
+    ScriptedStyle("dish_runner", "fetches dishes and serves; fills pots only when nothing cooks",
+                  priorities=(Task.FETCH_SOUP, Task.PLATE, Task.FILL)),
+    ScriptedStyle("counter_passer", "hands ingredients and dishes over the central counters, "
+                  "and uses what the partner left there", passes_items=True),
+    ScriptedStyle("lazy", "a cook that stands idle about half of the time",
+                  idle_start_prob=0.15, idle_steps=(4, 12)),
+    ScriptedStyle("noisy", "a competent cook that acts at random 30% of the time", random_action_prob=0.3),
+)})
+
+
+@dataclass(eq=False)
+class _Kitchen:
+    """Per-layout lookup tables for planning (built once per layout)."""
+
+    layout: Layout
+    action: np.ndarray                 # (N, N) next action towards using a cell
+    cost: np.ndarray                   # (N, N) steps before INTERACT
+    serving: np.ndarray
+    dispensers: dict[Obj, np.ndarray]
+    pass_counters: np.ndarray
+    _detours: dict[tuple[int, int], np.ndarray] = field(default_factory=dict)
+
+    def detour_distances(self, target: int, blocked: int) -> np.ndarray:
+        """(N,) steps to a cell from which ``target`` can be used, never through ``blocked``."""
+        key = (target, blocked)
+        if key not in self._detours:
+            lay = self.layout
+            dist = np.full(lay.num_cells, UNREACHABLE, np.int64)
+            spots = [c for c in np.flatnonzero(lay.terrain == Terrain.FLOOR)
+                     if c != blocked and target in lay.facing_cell[c]]
+            dist[spots] = 0
+            queue = deque(spots)
+            while queue:
+                c = queue.popleft()
+                for a in MOVES:
+                    nxt = lay.move_table[c, a]
+                    if nxt not in (c, blocked) and dist[nxt] == UNREACHABLE:
+                        dist[nxt] = dist[c] + 1
+                        queue.append(nxt)
+            self._detours[key] = dist
+        return self._detours[key]
+
+
+@functools.lru_cache(maxsize=None)
+def _kitchen(layout: Layout) -> _Kitchen:
+    action, cost = approach_table(layout)
+    dist = floor_distances(layout)
+    passes = []
+    for c in layout.counter_cells:
+        sides = [n for n in set(layout.facing_cell[c].tolist()) if layout.terrain[n] == Terrain.FLOOR]
+        if any(dist[a, b] >= PASS_MIN_DETOUR for a in sides for b in sides):
+            passes.append(c)
+    return _Kitchen(layout=layout, action=action, cost=cost,
+                    serving=np.flatnonzero(layout.terrain == Terrain.SERVING),
+                    dispensers={o: np.flatnonzero(layout.terrain == t) for o, t in _DISPENSER_OF.items()},
+                    pass_counters=np.array(passes, np.int64))
+
+
+@dataclass
+class _Memory:
+    """What a policy remembers per kitchen between steps."""
+
+    step: np.ndarray           # (B,) steps seen since reset
+    idle_left: np.ndarray      # (B,) steps left in the current idle spell
+    passed_at: np.ndarray      # (B, N) step at which this player passed an item onto each counter
+    from_counter: np.ndarray   # (B,) the held item was taken from a counter (never pass it back)
+    last_pos: np.ndarray       # (B,) cell before the last action
+    last_moved: np.ndarray     # (B,) the last action was a move onto another cell
+    blocked_steps: np.ndarray  # (B,) steps waited so far for the partner to clear the way
+    patience: np.ndarray       # (B,) steps to wait before going round
+    detour_cell: np.ndarray    # (B,) the partner's cell when a long detour was chosen
+    detour_left: np.ndarray    # (B,) steps left to keep to that detour
+
+    @classmethod
+    def new(cls, rows: int, cells: int) -> "_Memory":
+        return cls(step=np.zeros(rows, np.int64), idle_left=np.zeros(rows, np.int64),
+                   passed_at=np.full((rows, cells), -PASS_PATIENCE - 1, np.int64),
+                   from_counter=np.zeros(rows, bool), last_pos=np.full(rows, -1, np.int64),
+                   last_moved=np.zeros(rows, bool), blocked_steps=np.zeros(rows, np.int64),
+                   patience=np.zeros(rows, np.int64), detour_cell=np.full(rows, -1, np.int64),
+                   detour_left=np.zeros(rows, np.int64))
+
+
+class ScriptedPolicy(PolicyBase):
+    """A scripted player of one ``ScriptedStyle`` on one layout (lossless observations)."""
+
+    obs_type = ObsType.LOSSLESS
+
+    def __init__(self, style: ScriptedStyle, layout: str | Layout, seed: int = 0):
+        self.style = style
+        self.layout = load_layout(layout) if isinstance(layout, str) else layout
+        self.name = style.name
+        self.obs_shape = (self.layout.width, self.layout.height, NUM_CHANNELS)
+        self._kitchen = _kitchen(self.layout)
+        self._destination = {Obj.SOUP: self._serving_window, Obj.DISH: self._pot_for_dish,
+                             Obj.ONION: self._pot_for_ingredient, Obj.TOMATO: self._pot_for_ingredient}
+        self._task = {Task.FETCH_SOUP: self._soup_source, Task.FILL: self._ingredient_source,
+                      Task.PLATE: self._dish_source}
+        self._memory: _Memory | None = None
+        self.seed(seed)
+
+    def seed(self, seed: int) -> None:
+        """Restart the random stream: the same seed and observations give the same actions."""
+        self._rng = np.random.default_rng(seed)
+
+    def reset(self) -> None:
+        self._memory = None
+
+    def act_batch(self, observations: np.ndarray) -> np.ndarray:
+        obs = self._check(observations, batched=True)
+        s = decode_lossless(self.layout, obs)
+        if self._memory is None or len(self._memory.step) != len(obs):
+            self._memory = _Memory.new(len(obs), self.layout.num_cells)
+        out = np.array([self._act_row(s, b) for b in range(len(obs))], np.int64)
+        self._memory.step += 1
+        return out
+
+    # -- one kitchen ---------------------------------------------------------------------------
+
+    def _act_row(self, s: EngineState, b: int) -> int:
+        style, rng, mem = self.style, self._rng, self._memory
+        cell = int(s.pos[b, EGO])
+        collided = mem.last_moved[b] and mem.last_pos[b] == cell
+        mem.last_pos[b], mem.last_moved[b] = cell, False
+        if s.held[b, EGO] == Obj.NONE:
+            mem.from_counter[b] = False
+        if mem.idle_left[b] > 0:
+            mem.idle_left[b] -= 1
+            return STAY
+        if style.idle_start_prob and rng.random() < style.idle_start_prob:
+            lo, hi = style.idle_steps
+            mem.idle_left[b] = rng.integers(lo, hi + 1) - 1
+            return STAY
+        if style.random_action_prob and rng.random() < style.random_action_prob:
+            return int(rng.integers(NUM_ACTIONS))
+        if collided:
+            return self._step_aside(s, b)
+        plan = self._target(s, b)
+        if plan is None:
+            return STAY
+        return self._steer(s, b, *plan)
+
+    def _target(self, s: EngineState, b: int) -> tuple[int, bool] | None:
+        """(cell to use, whether that is a pass onto a counter), or None when nothing is worth doing."""
+        held = Obj(int(s.held[b, EGO]))
+        if held == Obj.NONE:
+            for task in self.style.priorities:
+                source = self._task[task](s, b)
+                if source is not None:
+                    return source, False
+            return None
+        dest = self._destination[held](s, b)
+        if self.style.passes_items and held != Obj.SOUP and not self._memory.from_counter[b]:
+            counter = self._pass_counter(s, b, dest)
+            if counter is not None:
+                return counter, True
+        return None if dest is None else (dest, False)
+
+    def _steer(self, s: EngineState, b: int, target: int, passing: bool) -> int:
+        lay, k, mem = self.layout, self._kitchen, self._memory
+        cell, other = int(s.pos[b, EGO]), int(s.pos[b, PARTNER])
+        if lay.facing_cell[cell, s.facing[b, EGO]] == target:
+            held = s.held[b, EGO]
+            if held == Obj.DISH and lay.terrain[target] == Terrain.POT and s.tick[b, target] < lay.cook_time:
+                return STAY                     # wait at the pot for the soup to be done
+            if passing:
+                mem.passed_at[b, target] = mem.step[b]
+            if held == Obj.NONE and lay.terrain[target] == Terrain.COUNTER:
+                mem.from_counter[b] = True
+            return INTERACT
+        if k.cost[cell, target] >= UNREACHABLE:
+            return STAY
+        a = int(k.action[cell, target])
+        if mem.detour_left[b] > 0:              # keep to a detour chosen a few steps ago
+            mem.detour_left[b] -= 1
+            a = self._detour(s, b, target, int(mem.detour_cell[b]), default=a)
+        if a < STAY and lay.move_table[cell, a] == other:
+            a = self._blocked(s, b, target)
+        else:
+            mem.blocked_steps[b] = 0
+        mem.last_moved[b] = a < STAY and lay.move_table[cell, a] != cell
+        return a
+
+    def _blocked(self, s: EngineState, b: int, target: int) -> int:
+        """The partner stands on the next cell: go round if that is short, else wait, then go round."""
+        k, mem, rng = self._kitchen, self._memory, self._rng
+        cell, other = int(s.pos[b, EGO]), int(s.pos[b, PARTNER])
+        around = k.detour_distances(target, other)[cell]
+        if around < UNREACHABLE and around + 1 <= k.cost[cell, target] + DETOUR_SLACK:
+            return self._detour(s, b, target, other, default=STAY)
+        if mem.blocked_steps[b] == 0:
+            mem.patience[b] = rng.integers(1, MAX_WAIT + 1)
+        if mem.blocked_steps[b] < mem.patience[b]:
+            mem.blocked_steps[b] += 1
+            return STAY
+        mem.blocked_steps[b] = 0
+        if around >= UNREACHABLE:
+            return self._step_aside(s, b)
+        mem.detour_cell[b], mem.detour_left[b] = other, DETOUR_COMMIT
+        return self._detour(s, b, target, other, default=STAY)
+
+    def _detour(self, s: EngineState, b: int, target: int, blocked: int, default: int) -> int:
+        """The first move of a shortest path to ``target`` that avoids ``blocked`` (else ``default``)."""
+        lay = self.layout
+        cell = int(s.pos[b, EGO])
+        dist = self._kitchen.detour_distances(target, blocked)
+        if dist[cell] >= UNREACHABLE or dist[cell] == 0:
+            return default
+        for a in MOVES:
+            nxt = lay.move_table[cell, a]
+            if nxt != cell and dist[nxt] == dist[cell] - 1:
+                return int(a)
+        return default
+
+    def _step_aside(self, s: EngineState, b: int) -> int:
+        """A random free move, or waiting: breaks collisions and blocked corridors."""
+        cell, other = int(s.pos[b, EGO]), int(s.pos[b, PARTNER])
+        free = [int(a) for a in MOVES if self.layout.move_table[cell, a] not in (cell, other)]
+        return int(self._rng.choice(free + [STAY]))
+
+    # -- where to bring what is held -----------------------------------------------------------
+
+    def _nearest(self, s: EngineState, b: int, cells) -> int | None:
+        cells = np.asarray(cells, np.int64)
+        if cells.size == 0:
+            return None
+        cost = self._kitchen.cost[s.pos[b, EGO], cells]
+        best = int(np.argmin(cost))
+        return int(cells[best]) if cost[best] < UNREACHABLE else None
+
+    def _free_counter(self, s: EngineState, b: int) -> int | None:
+        counters = self.layout.counter_cells
+        return self._nearest(s, b, counters[s.obj[b, counters] == Obj.NONE])
+
+    def _serving_window(self, s: EngineState, b: int) -> int | None:
+        return self._nearest(s, b, self._kitchen.serving)
+
+    def _pot_for_dish(self, s: EngineState, b: int) -> int | None:
+        """The cooking or ready soup nearest to done (then nearest); no soup: put the dish down."""
+        cooking = self._cooking_pots(s, b)
+        if not cooking:
+            return self._free_counter(s, b)
+        cost = self._kitchen.cost[s.pos[b, EGO]]
+        return min(cooking, key=lambda p: (self.layout.cook_time - s.tick[b, p], cost[p]))
+
+    def _pot_for_ingredient(self, s: EngineState, b: int) -> int | None:
+        """The fullest pot the held ingredient is good for (then nearest); none: put it down."""
+        kind = Obj(int(s.held[b, EGO]))
+        pots = [p for p in self._open_pots(s, b) if self._accepts(s, b, p, kind)]
+        if not pots:
+            return self._free_counter(s, b)
+        cost = self._kitchen.cost[s.pos[b, EGO]]
+        return min(pots, key=lambda p: (-self._count(s, b, p), cost[p]))
+
+    def _pass_counter(self, s: EngineState, b: int, dest: int | None) -> int | None:
+        """A free central counter the partner can reach, when it is much closer than ``dest``."""
+        if dest is None:
+            return None
+        k = self._kitchen
+        free = k.pass_counters[s.obj[b, k.pass_counters] == Obj.NONE]
+        free = free[k.cost[s.pos[b, PARTNER], free] < UNREACHABLE]
+        counter = self._nearest(s, b, free)
+        cost = k.cost[s.pos[b, EGO]]
+        if counter is not None and cost[counter] + PASS_MARGIN <= cost[dest]:
+            return counter
+        return None
+
+    # -- what to fetch with empty hands --------------------------------------------------------
+
+    def _counter_items(self, s: EngineState, b: int, kind: Obj) -> np.ndarray:
+        """Counters holding ``kind`` that this player may take (not its own fresh passes)."""
+        counters = self.layout.counter_cells
+        fresh = self._memory.passed_at[b, counters] > self._memory.step[b] - PASS_PATIENCE
+        return counters[(s.obj[b, counters] == kind) & ~fresh]
+
+    def _soup_source(self, s: EngineState, b: int) -> int | None:
+        return self._nearest(s, b, self._counter_items(s, b, Obj.SOUP))
+
+    def _ingredient_source(self, s: EngineState, b: int) -> int | None:
+        """An ingredient for the pots, in the style's preference, if the partner is not bringing enough."""
+        pots = self._open_pots(s, b)
+        useful = {kind: [p for p in pots if self._accepts(s, b, p, kind)] for kind in _INGREDIENT_DELTA}
+        room = sum(MAX_INGREDIENTS - self._count(s, b, p) for p in pots if any(p in v for v in useful.values()))
+        partner_hand = Obj(int(s.held[b, PARTNER]))
+        need = room - int(bool(useful.get(partner_hand)))
+        if need <= 0:
+            return None
+        counters = self.layout.counter_cells
+        lying = sum(int(((s.obj[b, counters] == kind)).sum()) for kind, v in useful.items() if v)
+        for kind in self.style.ingredients:
+            if not useful.get(kind):
+                continue
+            sources = list(self._counter_items(s, b, kind))
+            if need > lying:
+                sources += list(self._kitchen.dispensers[kind])
+            source = self._nearest(s, b, sources)
+            if source is not None:
+                return source
+        return None
+
+    def _dish_source(self, s: EngineState, b: int) -> int | None:
+        """A dish, if more soups cook than the partner carries dishes for."""
+        need = len(self._cooking_pots(s, b)) - int(s.held[b, PARTNER] == Obj.DISH)
+        if need <= 0:
+            return None
+        sources = list(self._counter_items(s, b, Obj.DISH))
+        counters = self.layout.counter_cells
+        if need > int((s.obj[b, counters] == Obj.DISH).sum()):
+            sources += list(self._kitchen.dispensers[Obj.DISH])
+        return self._nearest(s, b, sources)
+
+    # -- pots ------------------------------------------------------------------------------------
+
+    def _count(self, s: EngineState, b: int, pot: int) -> int:
+        return int((s.ings[b, pot] != Obj.NONE).sum())
+
+    def _open_pots(self, s: EngineState, b: int) -> list[int]:
+        """Pots not cooking and not full."""
+        return [int(p) for p in self.layout.pot_cells
+                if s.tick[b, p] < 0 and self._count(s, b, p) < MAX_INGREDIENTS]
+
+    def _cooking_pots(self, s: EngineState, b: int) -> list[int]:
+        return [int(p) for p in self.layout.pot_cells if s.obj[b, p] == Obj.SOUP and s.tick[b, p] >= 0]
+
+    def _accepts(self, s: EngineState, b: int, pot: int, kind: Obj) -> bool:
+        """Adding ``kind`` keeps an order reachable (and the layout has a dispenser for it)."""
+        if kind not in _INGREDIENT_DELTA or self._kitchen.dispensers[kind].size == 0:
+            return False
+        slots = s.ings[b, pot]
+        dn, dt = _INGREDIENT_DELTA[kind]
+        onions, tomatoes = int((slots == Obj.ONION).sum()), int((slots == Obj.TOMATO).sum())
+        return bool(self.layout.best_value[onions + dn, tomatoes + dt] > 0)
+
+
+def scripted_policy(name: str, layout: str | Layout, seed: int = 0) -> ScriptedPolicy:
+    """The scripted partner called ``name`` (a key of ``SCRIPTED_STYLES``) for ``layout``."""
+    if name not in SCRIPTED_STYLES:
+        raise ValueError(f"unknown scripted style {name!r}; valid styles: {', '.join(SCRIPTED_STYLES)}")
+    return ScriptedPolicy(SCRIPTED_STYLES[name], layout, seed)
