@@ -18,7 +18,8 @@ from typing import Callable
 from .ppo import PPOConfig, train
 
 SELFPLAY_SEEDS = (0, 1, 2)
-SP_STEPS = 8_000_000
+# Multi-Strategy is a smaller kitchen (6x5): its self-play return plateaus sooner.
+SP_STEPS = {"counter_circuit": 8_000_000, "multi_strategy": 5_000_000}
 
 
 @dataclass(frozen=True)
@@ -31,7 +32,8 @@ BASE = PPOConfig(num_kitchens=64, batch_size=6400)
 
 
 def _selfplay(layout: str) -> list[PPOConfig]:
-    return [replace(BASE, layout=layout, name=f"sp_s{s}", seed=s, total_steps=SP_STEPS) for s in SELFPLAY_SEEDS]
+    steps = SP_STEPS.get(layout, 8_000_000)
+    return [replace(BASE, layout=layout, name=f"sp_s{s}", seed=s, total_steps=steps) for s in SELFPLAY_SEEDS]
 
 
 def _vs_pool(name: str, pool: str, steps: int, seed: int = 100) -> Callable[[str], list[PPOConfig]]:
@@ -41,11 +43,28 @@ def _vs_pool(name: str, pool: str, steps: int, seed: int = 100) -> Callable[[str
     return configs
 
 
+MEP_SEEDS = (0, 1, 2)
+MEP_STEPS = 4_000_000
+
+
+def _mep_population(layout: str) -> list[PPOConfig]:
+    # Members are trained in order: each one's entropy bonus is against those before it.
+    return [replace(BASE, layout=layout, name=f"mep_s{s}", seed=200 + s, total_steps=MEP_STEPS,
+                    entropy_pool="mep_members", entropy_alpha=0.01) for s in MEP_SEEDS]
+
+
+def _mep(layout: str) -> list[PPOConfig]:
+    return _mep_population(layout) + [replace(BASE, layout=layout, name="mep", seed=300, partners="mep_pool",
+                                              prioritized_beta=3.0, total_steps=5_000_000, snapshots=(1.0,))]
+
+
 FAMILIES: dict[str, Family] = {
-    "selfplay": Family(f"{len(SELFPLAY_SEEDS)} self-play seeds x {SP_STEPS:,} samples (~10 min each)", _selfplay),
+    "mep": Family(f"MEP: {len(MEP_SEEDS)} members with the population-entropy bonus, then the prioritized "
+                  "best response to their init/mid/final checkpoints", _mep),
+    "selfplay": Family(f"{len(SELFPLAY_SEEDS)} self-play seeds x 5-8M samples (~7-11 min each)", _selfplay),
     "fcp": Family("FCP: best response to the self-play seeds' init/mid/final checkpoints",
-                  _vs_pool("fcp", "fcp_pool", 6_000_000)),
-    "ppo_bc": Family("PPO_BC (Carroll et al. 2019): best response to bc_train", _vs_pool("ppo_bc", "bc_train", 6_000_000)),
+                  _vs_pool("fcp", "fcp_pool", 5_000_000)),
+    "ppo_bc": Family("PPO_BC (Carroll et al. 2019): best response to bc_train", _vs_pool("ppo_bc", "bc_train", 4_000_000)),
     "expert": Family("the expert cooperator: best response to the whole training population",
                      _vs_pool("expert", "training_population", 8_000_000)),
 }

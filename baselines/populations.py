@@ -81,20 +81,44 @@ def _training_population(names: list[str]) -> list[str]:
     return training_population_names(names)
 
 
+def _mep_members(names: list[str]) -> list[str]:
+    # MEP stage 1: the final checkpoints of the members trained so far.
+    return sorted(n for n in names if n.startswith("mep_s") and n[5:].isdigit())
+
+
+def _mep_pool(names: list[str]) -> list[str]:
+    # MEP stage 2: every member at its init, mid and final checkpoints.
+    return sorted(n for n in names if n.startswith("mep_s"))
+
+
 POOLS: dict[str, Pool] = {
+    "mep_members": Pool("MEP members' final checkpoints (stage 1 entropy bonus)", _mep_members),
+    "mep_pool": Pool("MEP members at init, mid and final (stage 2 partners)", _mep_pool),
     "fcp_pool": Pool("self-play seeds at init, mid and final checkpoints", _fcp_pool),
     "bc_train": Pool("the BC policy of the train split of the human data", lambda names: ["bc_train"]),
     "training_population": Pool("the whole training population of the manifest", _training_population),
 }
 
 
-def load_population_partner(pool: str, layout: str, num_kitchens: int, seed: int = 0) -> PopulationPartner:
-    from .registry import available, load
+def pool_names(pool: str, layout: str, exclude: str = "") -> list[str]:
+    """The shipped policy names in ``pool`` on ``layout`` (never the held-out human proxy)."""
+    from .registry import HELD_OUT, available
     if pool not in POOLS:
         raise ValueError(f"unknown pool {pool!r}; valid pools: {', '.join(POOLS)}")
-    names = POOLS[pool].select(available(layout))
-    if "human_proxy" in names:
+    names = [n for n in POOLS[pool].select(available(layout)) if n != exclude and not n.startswith(exclude + "_")] \
+        if exclude else POOLS[pool].select(available(layout))
+    if any(n in HELD_OUT for n in names):
         raise ValueError("the human proxy is held out: it never joins a training pool")
-    if not names:
+    return names
+
+
+def pool_members(pool: str, layout: str, exclude: str = "") -> list[Policy]:
+    from .registry import load
+    return [load(n, layout=layout) for n in pool_names(pool, layout, exclude)]
+
+
+def load_population_partner(pool: str, layout: str, num_kitchens: int, seed: int = 0) -> PopulationPartner:
+    members = pool_members(pool, layout)
+    if not members:
         raise ValueError(f"pool {pool!r} is empty on layout {layout!r}: train its members first")
-    return PopulationPartner([load(n, layout=layout) for n in names], num_kitchens, seed=seed)
+    return PopulationPartner(members, num_kitchens, seed=seed)

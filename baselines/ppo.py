@@ -44,6 +44,9 @@ class PPOConfig:
     name: str = "sp_s0"
     seed: int = 0
     partners: str = ""                 # population name; empty = self-play
+    entropy_pool: str = ""             # MEP stage 1: population whose mean policy the bonus is against
+    entropy_alpha: float = 0.01        # MEP population-entropy coefficient
+    prioritized_beta: float = 0.0      # MEP stage 2: > 0 samples partners by rank(1/return)**beta
     total_steps: int = 2_000_000       # learner samples (self-play: 2 per kitchen step)
     num_kitchens: int = 32
     n_steps: int = 200                 # rollout length per slot (half an episode)
@@ -117,9 +120,14 @@ class Progress(BaseCallback):
         t = self.num_timesteps
         frac = t / self.cfg.total_steps
         self.training_env.set_attr("shaped_coef", max(0.0, 1.0 - frac / max(self.cfg.shaping_frac, 1e-9)))
-        for info in self.locals["infos"]:
+        infos = self.locals["infos"]
+        for info in infos:
             if "episode" in info:
                 self.returns.append(info["episode"]["r"])
+        partner = getattr(self.training_env, "partner", None)
+        if hasattr(partner, "record") and any("episode" in i for i in infos):
+            done = np.array(["episode" in i for i in infos])
+            partner.record(np.array([i.get("episode", {}).get("r", 0.0) for i in infos]), done)
         self.bar.update(t - self.bar.n)
         for f in self.cfg.snapshots:
             tag = {0.0: "init", 1.0: "final"}.get(f, "mid" if f == 0.5 else f"p{int(f * 100)}")
@@ -135,6 +143,9 @@ class Progress(BaseCallback):
         return float(np.mean(self.returns[-64:])) if self.returns else 0.0
 
     def _on_rollout_end(self) -> None:
+        partner = getattr(self.training_env, "partner", None)
+        if hasattr(partner, "update_weights"):
+            partner.update_weights()
         new_file = not self.log.exists()
         with self.log.open("a", newline="") as f:
             w = csv.writer(f)
@@ -157,10 +168,20 @@ class Progress(BaseCallback):
 
 
 def make_env(cfg: PPOConfig):
+    from .populations import load_population_partner, pool_members
     if not cfg.partners:
-        return SelfPlayVecEnv(cfg.num_kitchens, layout=cfg.layout)
-    from .populations import load_population_partner
-    partner = load_population_partner(cfg.partners, cfg.layout, cfg.num_kitchens, seed=cfg.seed)
+        env = SelfPlayVecEnv(cfg.num_kitchens, layout=cfg.layout)
+        if cfg.entropy_pool:
+            from .mep import PopulationEntropyBonus
+            members = pool_members(cfg.entropy_pool, cfg.layout, exclude=cfg.name)
+            return PopulationEntropyBonus(env, members, cfg.entropy_alpha)
+        return env
+    if cfg.prioritized_beta > 0:
+        from .mep import PrioritizedPartner
+        partner = PrioritizedPartner(pool_members(cfg.partners, cfg.layout), cfg.num_kitchens, seed=cfg.seed,
+                                     beta=cfg.prioritized_beta)
+    else:
+        partner = load_population_partner(cfg.partners, cfg.layout, cfg.num_kitchens, seed=cfg.seed)
     return PartnerVecEnv(cfg.num_kitchens, partner=partner, layout=cfg.layout)
 
 
@@ -181,6 +202,8 @@ def train(cfg: PPOConfig) -> Path:
                     learning_rate=cfg.learning_rate, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda,
                     clip_range=cfg.clip_range, ent_coef=cfg.ent_coef, vf_coef=cfg.vf_coef, seed=cfg.seed,
                     policy_kwargs={"net_arch": list(cfg.hidden)}, device="cpu", verbose=0)
+    if hasattr(env, "set_learner"):
+        env.set_learner(model.policy)
     callback = Progress(cfg, run_dir, done)
     remaining = cfg.total_steps - model.num_timesteps
     if remaining > 0:

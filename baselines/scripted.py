@@ -1,27 +1,23 @@
 """Scripted partners with distinct, recognisable styles, written against the kitchen state.
 
-Why: zero-shot coordination is measured against partners the agent never trained with, and
-a handful of hand-written styles (an onion cook, a tomato cook, a dish runner, a counter
-passer, a lazy and a noisy player) give cheap, reproducible, clearly different partners.
+Why: zero-shot coordination is measured against partners the agent never trained with; a few
+hand-written styles (onion cook, tomato cook, dish runner, counter passer, lazy, noisy) are
+cheap, reproducible and clearly different partners.
 
-Each policy decodes its lossless observation (``dizco_envs.overcooked.decode``; the ego is
-player 0 of the decoded state) and, per kitchen, picks a target cell to use:
+A policy decodes its lossless observation (``dizco_envs.overcooked.decode``: the ego is player 0
+of the decoded state) and, per kitchen, picks a cell to use. Holding something: a soup goes to
+the serving window, a dish to the soup nearest to done, an ingredient to the fullest pot that
+still leads to an order (a pot of onions gets onions where orders are pure), else onto the
+nearest free counter; a counter passer drops items on a central counter when that is much
+shorter than walking round. Empty hands: the style's task priorities, each counting what the
+partner already carries, taking items left on counters before new ones from dispensers.
 
-- holding something: a soup goes to the serving window, a dish to the cooking or ready soup
-  nearest to done, an ingredient to the fullest pot that still leads to an order (so a pot of
-  onions gets onions where the layout orders pure soups); with no such place, the item goes on
-  the nearest free counter; a counter passer drops items on a central counter instead of
-  walking around, when that is much shorter;
-- empty hands: the style's task priorities (fetch a soup left on a counter, fill pots, fetch a
-  dish for a cooking soup), each counting what the partner already carries, and taking items
-  left on counters before new ones from dispensers.
+Steering uses ``navigation.approach_table``. A partner in the way is walked round when that is
+short; otherwise the player waits a random few steps, then goes round the long way. After a
+collision it steps aside at random, so two players never lock each other in.
 
-It steers with ``navigation.approach_table``; when the partner stands in the way it takes the
-shortest path around the partner, or steps aside at random when there is none, and after a
-collision it makes a random move so that two players never lock each other in.
-
-One ``ScriptedPolicy`` keeps memory per row (kitchen k is row k until ``reset()``), so each
-seat needs its own instance. ``seed(seed)`` makes its random choices reproducible.
+A ``ScriptedPolicy`` keeps memory per row (kitchen k is row k until ``reset()``), so each seat
+needs its own instance; ``seed(seed)`` makes its random choices reproducible.
 """
 from __future__ import annotations
 
@@ -103,6 +99,7 @@ class _Kitchen:
     serving: np.ndarray
     dispensers: dict[Obj, np.ndarray]
     pass_counters: np.ndarray
+    only_spot: np.ndarray              # (N,) the one floor cell a cell can be used from (-1: several or none)
     _detours: dict[tuple[int, int], np.ndarray] = field(default_factory=dict)
 
     def detour_distances(self, target: int, blocked: int) -> np.ndarray:
@@ -130,7 +127,11 @@ class _Kitchen:
 def _kitchen(layout: Layout) -> _Kitchen:
     action, cost = approach_table(layout)
     dist = floor_distances(layout)
-    passes = []
+    passes, only_spot = [], np.full(layout.num_cells, -1, np.int64)
+    for target in range(layout.num_cells):
+        spots = np.flatnonzero((layout.facing_cell == target).any(axis=1) & (layout.terrain == Terrain.FLOOR))
+        if spots.size == 1:
+            only_spot[target] = spots[0]
     for c in layout.counter_cells:
         sides = [n for n in set(layout.facing_cell[c].tolist()) if layout.terrain[n] == Terrain.FLOOR]
         if any(dist[a, b] >= PASS_MIN_DETOUR for a in sides for b in sides):
@@ -138,32 +139,20 @@ def _kitchen(layout: Layout) -> _Kitchen:
     return _Kitchen(layout=layout, action=action, cost=cost,
                     serving=np.flatnonzero(layout.terrain == Terrain.SERVING),
                     dispensers={o: np.flatnonzero(layout.terrain == t) for o, t in _DISPENSER_OF.items()},
-                    pass_counters=np.array(passes, np.int64))
+                    pass_counters=np.array(passes, np.int64), only_spot=only_spot)
 
 
-@dataclass
 class _Memory:
-    """What a policy remembers per kitchen between steps."""
+    """What a policy remembers per kitchen (row) between steps."""
 
-    step: np.ndarray           # (B,) steps seen since reset
-    idle_left: np.ndarray      # (B,) steps left in the current idle spell
-    passed_at: np.ndarray      # (B, N) step at which this player passed an item onto each counter
-    from_counter: np.ndarray   # (B,) the held item was taken from a counter (never pass it back)
-    last_pos: np.ndarray       # (B,) cell before the last action
-    last_moved: np.ndarray     # (B,) the last action was a move onto another cell
-    blocked_steps: np.ndarray  # (B,) steps waited so far for the partner to clear the way
-    patience: np.ndarray       # (B,) steps to wait before going round
-    detour_cell: np.ndarray    # (B,) the partner's cell when a long detour was chosen
-    detour_left: np.ndarray    # (B,) steps left to keep to that detour
-
-    @classmethod
-    def new(cls, rows: int, cells: int) -> "_Memory":
-        return cls(step=np.zeros(rows, np.int64), idle_left=np.zeros(rows, np.int64),
-                   passed_at=np.full((rows, cells), -PASS_PATIENCE - 1, np.int64),
-                   from_counter=np.zeros(rows, bool), last_pos=np.full(rows, -1, np.int64),
-                   last_moved=np.zeros(rows, bool), blocked_steps=np.zeros(rows, np.int64),
-                   patience=np.zeros(rows, np.int64), detour_cell=np.full(rows, -1, np.int64),
-                   detour_left=np.zeros(rows, np.int64))
+    def __init__(self, rows: int, cells: int):
+        z = functools.partial(np.zeros, rows, np.int64)
+        self.step, self.idle_left = z(), z()            # steps since reset; steps left idle
+        self.passed_at = np.full((rows, cells), -PASS_PATIENCE - 1, np.int64)   # when it passed onto a cell
+        self.from_counter = np.zeros(rows, bool)         # the held item came off a counter: don't pass it back
+        self.last_pos, self.last_moved = z(), np.zeros(rows, bool)   # to notice collisions
+        self.blocked_steps, self.patience = z(), z()    # steps waited / to wait for the partner to move
+        self.detour_cell, self.detour_left = z(), z()   # a long detour round the partner, and its steps left
 
 
 class ScriptedPolicy(PolicyBase):
@@ -177,10 +166,11 @@ class ScriptedPolicy(PolicyBase):
         self.name = style.name
         self.obs_shape = (self.layout.width, self.layout.height, NUM_CHANNELS)
         self._kitchen = _kitchen(self.layout)
-        self._destination = {Obj.SOUP: self._serving_window, Obj.DISH: self._pot_for_dish,
-                             Obj.ONION: self._pot_for_ingredient, Obj.TOMATO: self._pot_for_ingredient}
-        self._task = {Task.FETCH_SOUP: self._soup_source, Task.FILL: self._ingredient_source,
-                      Task.PLATE: self._dish_source}
+        self._destination = {Obj.SOUP: lambda s, b: self._nearest(s, b, self._kitchen.serving),
+                             Obj.DISH: self._pot_for_dish, Obj.ONION: self._pot_for_ingredient,
+                             Obj.TOMATO: self._pot_for_ingredient}
+        self._task = {Task.FETCH_SOUP: lambda s, b: self._nearest(s, b, self._counter_items(s, b, Obj.SOUP)),
+                      Task.FILL: self._ingredient_source, Task.PLATE: self._dish_source}
         self._memory: _Memory | None = None
         self.seed(seed)
 
@@ -195,7 +185,7 @@ class ScriptedPolicy(PolicyBase):
         obs = self._check(observations, batched=True)
         s = decode_lossless(self.layout, obs)
         if self._memory is None or len(self._memory.step) != len(obs):
-            self._memory = _Memory.new(len(obs), self.layout.num_cells)
+            self._memory = _Memory(len(obs), self.layout.num_cells)
         out = np.array([self._act_row(s, b) for b in range(len(obs))], np.int64)
         self._memory.step += 1
         return out
@@ -306,7 +296,9 @@ class ScriptedPolicy(PolicyBase):
     # -- where to bring what is held -----------------------------------------------------------
 
     def _nearest(self, s: EngineState, b: int, cells) -> int | None:
+        """The cheapest of ``cells`` to use, leaving out those only usable from the partner's cell."""
         cells = np.asarray(cells, np.int64)
+        cells = cells[self._kitchen.only_spot[cells] != s.pos[b, PARTNER]]
         if cells.size == 0:
             return None
         cost = self._kitchen.cost[s.pos[b, EGO], cells]
@@ -316,9 +308,6 @@ class ScriptedPolicy(PolicyBase):
     def _free_counter(self, s: EngineState, b: int) -> int | None:
         counters = self.layout.counter_cells
         return self._nearest(s, b, counters[s.obj[b, counters] == Obj.NONE])
-
-    def _serving_window(self, s: EngineState, b: int) -> int | None:
-        return self._nearest(s, b, self._kitchen.serving)
 
     def _pot_for_dish(self, s: EngineState, b: int) -> int | None:
         """The cooking or ready soup nearest to done (then nearest); no soup: put the dish down."""
@@ -358,8 +347,12 @@ class ScriptedPolicy(PolicyBase):
         fresh = self._memory.passed_at[b, counters] > self._memory.step[b] - PASS_PATIENCE
         return counters[(s.obj[b, counters] == kind) & ~fresh]
 
-    def _soup_source(self, s: EngineState, b: int) -> int | None:
-        return self._nearest(s, b, self._counter_items(s, b, Obj.SOUP))
+    def _fetch(self, s: EngineState, b: int, kind: Obj, need: int) -> int | None:
+        """The nearest ``kind`` on a counter, or from a dispenser when counters hold fewer than ``need``."""
+        sources = list(self._counter_items(s, b, kind))
+        if need > int((s.obj[b, self.layout.counter_cells] == kind).sum()):
+            sources += list(self._kitchen.dispensers.get(kind, ()))
+        return self._nearest(s, b, sources)
 
     def _ingredient_source(self, s: EngineState, b: int) -> int | None:
         """An ingredient for the pots, in the style's preference, if the partner is not bringing enough."""
@@ -370,15 +363,8 @@ class ScriptedPolicy(PolicyBase):
         need = room - int(bool(useful.get(partner_hand)))
         if need <= 0:
             return None
-        counters = self.layout.counter_cells
-        lying = sum(int(((s.obj[b, counters] == kind)).sum()) for kind, v in useful.items() if v)
         for kind in self.style.ingredients:
-            if not useful.get(kind):
-                continue
-            sources = list(self._counter_items(s, b, kind))
-            if need > lying:
-                sources += list(self._kitchen.dispensers[kind])
-            source = self._nearest(s, b, sources)
+            source = self._fetch(s, b, kind, need) if useful.get(kind) else None
             if source is not None:
                 return source
         return None
@@ -386,13 +372,7 @@ class ScriptedPolicy(PolicyBase):
     def _dish_source(self, s: EngineState, b: int) -> int | None:
         """A dish, if more soups cook than the partner carries dishes for."""
         need = len(self._cooking_pots(s, b)) - int(s.held[b, PARTNER] == Obj.DISH)
-        if need <= 0:
-            return None
-        sources = list(self._counter_items(s, b, Obj.DISH))
-        counters = self.layout.counter_cells
-        if need > int((s.obj[b, counters] == Obj.DISH).sum()):
-            sources += list(self._kitchen.dispensers[Obj.DISH])
-        return self._nearest(s, b, sources)
+        return self._fetch(s, b, Obj.DISH, need) if need > 0 else None
 
     # -- pots ------------------------------------------------------------------------------------
 

@@ -1,0 +1,114 @@
+"""Scripted partners: valid and reproducible actions, recognisably different styles, real scores."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from baselines.evaluate import play_pair
+from baselines.policy import Policy
+from baselines.scripted import SCRIPTED_STYLES, ScriptedPolicy, scripted_policy
+from dizco_envs.overcooked.constants import EVENT_INDEX, NUM_ACTIONS, Action
+from dizco_envs.overcooked.observations import ObsType, encode
+from dizco_envs.overcooked.vector import OvercookedVectorEnv
+
+LAYOUTS = ["counter_circuit", "multi_strategy"]
+HORIZON = 400
+KITCHENS = 3
+
+
+def _play(layout: str, style: str, partner: str = "onion_first", steps: int = HORIZON, seed: int = 0):
+    """(actions (T, B, 2), events summed over time and kitchens (2, E), team score per kitchen)."""
+    vec = OvercookedVectorEnv(KITCHENS, layout=layout, horizon=HORIZON, track_events=True, encode_obs=False)
+    vec.reset(seed=seed)
+    players = [scripted_policy(style, layout, seed), scripted_policy(partner, layout, seed + 1)]
+    actions, events, score = [], np.zeros((2, len(EVENT_INDEX))), np.zeros(KITCHENS)
+    for _ in range(steps):
+        obs = encode(vec.layout, vec.state, ObsType.LOSSLESS, HORIZON)
+        joint = np.stack([p.act_batch(obs[:, seat]) for seat, p in enumerate(players)], axis=1)
+        _, rewards, _, _, info = vec.step(joint)
+        actions.append(joint)
+        events += info["events"].sum(axis=0)
+        score += rewards
+    return np.array(actions), events, score
+
+
+@pytest.fixture(scope="module")
+def plays():
+    """One 400-step game of every style (seat 0) with onion_first, on both layouts."""
+    return {(layout, style): _play(layout, style) for layout in LAYOUTS for style in SCRIPTED_STYLES}
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_every_style_acts_validly(plays, layout):
+    for style in SCRIPTED_STYLES:
+        actions, _, _ = plays[layout, style]
+        assert actions.dtype == np.int64 and actions.min() >= 0 and actions.max() < NUM_ACTIONS, style
+        policy = scripted_policy(style, layout)
+        assert isinstance(policy, Policy) and policy.obs_type is ObsType.LOSSLESS and policy.name == style
+        obs = encode(policy.layout, OvercookedVectorEnv(1, layout=layout).state, ObsType.LOSSLESS, HORIZON)[0, 0]
+        assert policy.obs_shape == obs.shape and 0 <= policy.act(obs) < NUM_ACTIONS
+
+
+@pytest.mark.parametrize("style", ["noisy", "lazy", "counter_passer"])
+def test_deterministic_given_the_seed(style):
+    first, _, _ = _play("counter_circuit", style, steps=120, seed=3)
+    again, _, _ = _play("counter_circuit", style, steps=120, seed=3)
+    other, _, _ = _play("counter_circuit", style, steps=120, seed=4)
+    np.testing.assert_array_equal(first, again)
+    assert not np.array_equal(first, other)
+
+
+def test_seed_method_restarts_the_random_stream():
+    layout = "multi_strategy"
+    policy = scripted_policy("noisy", layout)
+    obs = encode(policy.layout, OvercookedVectorEnv(4, layout=layout).state, ObsType.LOSSLESS, HORIZON)[:, 0]
+    runs = []
+    for _ in range(2):
+        policy.seed(11)
+        policy.reset()
+        runs.append([policy.act_batch(obs) for _ in range(20)])
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_unknown_style_names_the_valid_ones():
+    with pytest.raises(ValueError, match="valid styles: .*onion_first.*counter_passer"):
+        scripted_policy("chef_boyardee", "counter_circuit")
+    assert isinstance(scripted_policy("lazy", "counter_circuit", seed=2), ScriptedPolicy)
+
+
+def test_styles_play_differently(plays):
+    """Different action histories on multi_strategy, and each style's signature behaviour."""
+    layout = "multi_strategy"
+    ego = {style: plays[layout, style] for style in SCRIPTED_STYLES}
+    hist = {s: np.bincount(a[:, :, 0].ravel(), minlength=NUM_ACTIONS) for s, (a, _, _) in ego.items()}
+    names = list(SCRIPTED_STYLES)
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            assert not np.array_equal(hist[a], hist[b]), (a, b)
+
+    def ev(style, name):
+        return ego[style][1][0, EVENT_INDEX[name]]
+
+    stay = {s: h[Action.STAY] / h.sum() for s, h in hist.items()}
+    assert stay["lazy"] > 0.4 and stay["lazy"] > 2 * stay["onion_first"]
+    assert ev("tomato_first", "potting_tomato") > ev("tomato_first", "potting_onion")
+    assert ev("onion_first", "potting_onion") > 0 and ev("onion_first", "potting_tomato") == 0
+    assert ev("dish_runner", "dish_pickup") > 1.5 * ev("onion_first", "dish_pickup")
+    passed = ev("counter_passer", "onion_drop") + ev("counter_passer", "dish_drop")
+    assert passed > 5 * KITCHENS and ev("onion_first", "onion_drop") <= KITCHENS
+    noisy_random = hist["noisy"][Action.INTERACT] / hist["noisy"].sum()
+    assert noisy_random > hist["onion_first"][Action.INTERACT] / hist["onion_first"].sum()
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_onion_first_self_play_delivers(layout):
+    result = play_pair(layout, scripted_policy("onion_first", layout), scripted_policy("onion_first", layout),
+                       episodes=2, seed=0, horizon=HORIZON)
+    assert min(result.returns) > 0, result
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_competent_styles_score_with_onion_first(plays, layout):
+    for style in ("onion_first", "tomato_first", "dish_runner", "counter_passer"):
+        _, _, score = plays[layout, style]
+        assert score.mean() >= 60, (style, score)
