@@ -48,6 +48,7 @@ class PPOConfig:
     entropy_alpha: float = 0.01        # MEP population-entropy coefficient
     prioritized_beta: float = 0.0      # MEP stage 2: > 0 samples partners by rank(1/return)**beta
     total_steps: int = 2_000_000       # learner samples (self-play: 2 per kitchen step)
+    horizon: int = 400
     num_kitchens: int = 32
     n_steps: int = 200                 # rollout length per slot (half an episode)
     batch_size: int = 3200
@@ -170,7 +171,7 @@ class Progress(BaseCallback):
 def make_env(cfg: PPOConfig):
     from .populations import load_population_partner, pool_members
     if not cfg.partners:
-        env = SelfPlayVecEnv(cfg.num_kitchens, layout=cfg.layout)
+        env = SelfPlayVecEnv(cfg.num_kitchens, layout=cfg.layout, horizon=cfg.horizon)
         if cfg.entropy_pool:
             from .mep import PopulationEntropyBonus
             members = pool_members(cfg.entropy_pool, cfg.layout, exclude=cfg.name)
@@ -182,7 +183,7 @@ def make_env(cfg: PPOConfig):
                                      beta=cfg.prioritized_beta)
     else:
         partner = load_population_partner(cfg.partners, cfg.layout, cfg.num_kitchens, seed=cfg.seed)
-    return PartnerVecEnv(cfg.num_kitchens, partner=partner, layout=cfg.layout)
+    return PartnerVecEnv(cfg.num_kitchens, partner=partner, layout=cfg.layout, horizon=cfg.horizon)
 
 
 def train(cfg: PPOConfig) -> Path:

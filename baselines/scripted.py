@@ -44,7 +44,8 @@ PASS_MIN_DETOUR = 4       # a pass counter joins floor cells at least this far a
 PASS_PATIENCE = 15        # steps a passer leaves its passed item to the partner before using it itself
 DETOUR_SLACK = 2          # go round a partner in the way when that costs at most this many extra steps
 MAX_WAIT = 3              # otherwise wait up to this many steps (drawn at random) for it to move...
-DETOUR_COMMIT = 3         # ...then go round the long way, keeping to it for this many steps
+DETOUR_COMMIT = 3         # ...then go round the long way, until this many steps after it moved
+PARKED_STEPS = 5          # a partner this long on one cell is parked: use other dispensers and pots
 EGO, PARTNER = 0, 1
 MOVES = (Action.NORTH, Action.SOUTH, Action.EAST, Action.WEST)
 STAY, INTERACT = int(Action.STAY), int(Action.INTERACT)
@@ -96,50 +97,41 @@ class _Kitchen:
     layout: Layout
     action: np.ndarray                 # (N, N) next action towards using a cell
     cost: np.ndarray                   # (N, N) steps before INTERACT
+    spots: tuple[np.ndarray, ...]      # per cell, the floor cells it can be used from
+    only_spot: np.ndarray              # (N,) the one floor cell a cell can be used from (-1: several or none)
     serving: np.ndarray
     dispensers: dict[Obj, np.ndarray]
-    pass_counters: np.ndarray
-    only_spot: np.ndarray              # (N,) the one floor cell a cell can be used from (-1: several or none)
+    pass_counters: np.ndarray          # counters joining floor cells far apart by walking
     _detours: dict[tuple[int, int], np.ndarray] = field(default_factory=dict)
 
     def detour_distances(self, target: int, blocked: int) -> np.ndarray:
         """(N,) steps to a cell from which ``target`` can be used, never through ``blocked``."""
-        key = (target, blocked)
-        if key not in self._detours:
-            lay = self.layout
-            dist = np.full(lay.num_cells, UNREACHABLE, np.int64)
-            spots = [c for c in np.flatnonzero(lay.terrain == Terrain.FLOOR)
-                     if c != blocked and target in lay.facing_cell[c]]
-            dist[spots] = 0
-            queue = deque(spots)
+        if (target, blocked) not in self._detours:
+            dist = np.full(self.layout.num_cells, UNREACHABLE, np.int64)
+            queue = deque(int(c) for c in self.spots[target] if c != blocked)
+            dist[list(queue)] = 0
             while queue:
                 c = queue.popleft()
                 for a in MOVES:
-                    nxt = lay.move_table[c, a]
+                    nxt = self.layout.move_table[c, a]
                     if nxt not in (c, blocked) and dist[nxt] == UNREACHABLE:
                         dist[nxt] = dist[c] + 1
                         queue.append(nxt)
-            self._detours[key] = dist
-        return self._detours[key]
+            self._detours[target, blocked] = dist
+        return self._detours[target, blocked]
 
 
 @functools.lru_cache(maxsize=None)
 def _kitchen(layout: Layout) -> _Kitchen:
-    action, cost = approach_table(layout)
+    floor = layout.terrain == Terrain.FLOOR
+    spots = tuple(np.flatnonzero((layout.facing_cell == c).any(axis=1) & floor) for c in range(layout.num_cells))
     dist = floor_distances(layout)
-    passes, only_spot = [], np.full(layout.num_cells, -1, np.int64)
-    for target in range(layout.num_cells):
-        spots = np.flatnonzero((layout.facing_cell == target).any(axis=1) & (layout.terrain == Terrain.FLOOR))
-        if spots.size == 1:
-            only_spot[target] = spots[0]
-    for c in layout.counter_cells:
-        sides = [n for n in set(layout.facing_cell[c].tolist()) if layout.terrain[n] == Terrain.FLOOR]
-        if any(dist[a, b] >= PASS_MIN_DETOUR for a in sides for b in sides):
-            passes.append(c)
-    return _Kitchen(layout=layout, action=action, cost=cost,
+    passes = [c for c in layout.counter_cells if dist[np.ix_(spots[c], spots[c])].max(initial=0) >= PASS_MIN_DETOUR]
+    return _Kitchen(layout, *approach_table(layout), spots=spots,
+                    only_spot=np.array([s[0] if s.size == 1 else -1 for s in spots], np.int64),
                     serving=np.flatnonzero(layout.terrain == Terrain.SERVING),
                     dispensers={o: np.flatnonzero(layout.terrain == t) for o, t in _DISPENSER_OF.items()},
-                    pass_counters=np.array(passes, np.int64), only_spot=only_spot)
+                    pass_counters=np.array(passes, np.int64))
 
 
 class _Memory:
@@ -153,6 +145,7 @@ class _Memory:
         self.last_pos, self.last_moved = z(), np.zeros(rows, bool)   # to notice collisions
         self.blocked_steps, self.patience = z(), z()    # steps waited / to wait for the partner to move
         self.detour_cell, self.detour_left = z(), z()   # a long detour round the partner, and its steps left
+        self.partner_pos, self.partner_still = z(), z()  # the partner's cell, and steps it has stayed there
 
 
 class ScriptedPolicy(PolicyBase):
@@ -197,6 +190,8 @@ class ScriptedPolicy(PolicyBase):
         cell = int(s.pos[b, EGO])
         collided = mem.last_moved[b] and mem.last_pos[b] == cell
         mem.last_pos[b], mem.last_moved[b] = cell, False
+        still = mem.partner_pos[b] == s.pos[b, PARTNER]
+        mem.partner_pos[b], mem.partner_still[b] = s.pos[b, PARTNER], mem.partner_still[b] + 1 if still else 0
         if s.held[b, EGO] == Obj.NONE:
             mem.from_counter[b] = False
         if mem.idle_left[b] > 0:
@@ -211,19 +206,14 @@ class ScriptedPolicy(PolicyBase):
         if collided:
             return self._step_aside(s, b)
         plan = self._target(s, b)
-        if plan is None:
-            return STAY
-        return self._steer(s, b, *plan)
+        return STAY if plan is None else self._steer(s, b, *plan)
 
     def _target(self, s: EngineState, b: int) -> tuple[int, bool] | None:
         """(cell to use, whether that is a pass onto a counter), or None when nothing is worth doing."""
         held = Obj(int(s.held[b, EGO]))
         if held == Obj.NONE:
-            for task in self.style.priorities:
-                source = self._task[task](s, b)
-                if source is not None:
-                    return source, False
-            return None
+            sources = (self._task[task](s, b) for task in self.style.priorities)
+            return next(((src, False) for src in sources if src is not None), None)
         dest = self._destination[held](s, b)
         if self.style.passes_items and held != Obj.SOUP and not self._memory.from_counter[b]:
             counter = self._pass_counter(s, b, dest)
@@ -246,8 +236,8 @@ class ScriptedPolicy(PolicyBase):
         if k.cost[cell, target] >= UNREACHABLE:
             return STAY
         a = int(k.action[cell, target])
-        if mem.detour_left[b] > 0:              # keep to a detour chosen a few steps ago
-            mem.detour_left[b] -= 1
+        if mem.detour_left[b] > 0:              # keep to a detour while the partner is still there
+            mem.detour_left[b] -= int(other != mem.detour_cell[b])
             a = self._detour(s, b, target, int(mem.detour_cell[b]), default=a)
         if a < STAY and lay.move_table[cell, a] == other:
             a = self._blocked(s, b, target)
@@ -296,9 +286,10 @@ class ScriptedPolicy(PolicyBase):
     # -- where to bring what is held -----------------------------------------------------------
 
     def _nearest(self, s: EngineState, b: int, cells) -> int | None:
-        """The cheapest of ``cells`` to use, leaving out those only usable from the partner's cell."""
+        """The cheapest of ``cells`` to use, leaving out those only usable from a parked partner's cell."""
         cells = np.asarray(cells, np.int64)
-        cells = cells[self._kitchen.only_spot[cells] != s.pos[b, PARTNER]]
+        if self._memory.partner_still[b] >= PARKED_STEPS:
+            cells = cells[self._kitchen.only_spot[cells] != s.pos[b, PARTNER]]
         if cells.size == 0:
             return None
         cost = self._kitchen.cost[s.pos[b, EGO], cells]

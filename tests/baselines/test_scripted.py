@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from baselines.evaluate import play_pair
-from baselines.policy import Policy
+from baselines.policy import Policy, PolicyBase
 from baselines.scripted import SCRIPTED_STYLES, ScriptedPolicy, scripted_policy
 from dizco_envs.overcooked.constants import EVENT_INDEX, NUM_ACTIONS, Action
 from dizco_envs.overcooked.observations import ObsType, encode
@@ -112,3 +112,17 @@ def test_competent_styles_score_with_onion_first(plays, layout):
     for style in ("onion_first", "tomato_first", "dish_runner", "counter_passer"):
         _, _, score = plays[layout, style]
         assert score.mean() >= 60, (style, score)
+
+
+class _StandStill(PolicyBase):
+    name = "stand_still"
+
+    def act_batch(self, observations: np.ndarray) -> np.ndarray:
+        return np.full(len(observations), Action.STAY, np.int64)
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_cooks_alone_round_a_partner_that_never_moves(layout):
+    """The still partner stands on the only cell of a dispenser: the cook must use another one."""
+    result = play_pair(layout, _StandStill(), scripted_policy("onion_first", layout), episodes=1, horizon=HORIZON)
+    assert result.returns[0] >= 40, result

@@ -1,0 +1,84 @@
+"""PPO on the batched engine: a tiny run improves over random; export, load and resume work."""
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from baselines import neural, ppo
+from baselines.neural import CheckpointError, load_actor
+from dizco_envs.sb3_vec import SelfPlayVecEnv
+
+
+def _shaped_return(act, episodes=32, horizon=100, seed=0):
+    env = SelfPlayVecEnv(episodes, horizon=horizon, shaped_coef=1.0)
+    rng = np.random.default_rng(seed)
+    obs = env.reset()
+    total = 0.0
+    for _ in range(horizon):
+        obs, r, _, _ = env.step(act(obs, rng))
+        total += r.sum()
+    return total / env.num_envs
+
+
+@pytest.fixture
+def tmp_dirs(tmp_path, monkeypatch):
+    monkeypatch.setattr(ppo, "CHECKPOINTS", tmp_path / "checkpoints")
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+def test_ppo_smoke_improves_over_random(tmp_dirs):
+    torch.manual_seed(0)
+    cfg = ppo.PPOConfig(name="smoke", total_steps=240_000, num_kitchens=16, n_steps=100, batch_size=800,
+                        learning_rate=3e-4, hidden=(64, 64), shaping_frac=10.0, horizon=100,
+                        snapshots=(1.0,), checkpoint_every=10**9)
+    stem = ppo.train(cfg)
+    actor, meta = load_actor(stem, layout="counter_circuit")
+    policy = neural.NeuralPolicy(actor, meta, stochastic=True, seed=0)
+    random = _shaped_return(lambda obs, rng: rng.integers(6, size=len(obs)))
+    trained = _shaped_return(lambda obs, rng: policy.act_batch(obs))
+    assert trained > 2 * random + 0.5, (trained, random)
+    assert meta.command.startswith("python -m baselines.ppo") and meta.config["total_steps"] == 240_000
+
+
+def test_resume_continues_from_checkpoint(tmp_dirs):
+    cfg = ppo.PPOConfig(name="resume", total_steps=2_000, num_kitchens=2, n_steps=50, batch_size=200,
+                        hidden=(16,), snapshots=(1.0,), checkpoint_every=10**9)
+    ppo.train(cfg)
+    state = json.loads((tmp_dirs / "runs" / "counter_circuit" / "resume" / "state.json").read_text())
+    assert state["timesteps"] >= 2_000
+    ppo.train(replace(cfg, total_steps=4_000))
+    state = json.loads((tmp_dirs / "runs" / "counter_circuit" / "resume" / "state.json").read_text())
+    assert state["timesteps"] >= 4_000
+
+
+def test_export_matches_sb3_policy(tmp_dirs):
+    from stable_baselines3 import PPO
+    cfg = ppo.PPOConfig(name="export", hidden=(32, 32))
+    env = SelfPlayVecEnv(2)
+    model = PPO("MlpPolicy", env, policy_kwargs={"net_arch": [32, 32]}, device="cpu", seed=1)
+    stem = ppo.export_actor(model, cfg, "final", {})
+    actor, _ = load_actor(stem)
+    obs = env.reset()
+    with torch.no_grad():
+        want = model.policy.get_distribution(torch.as_tensor(obs)).distribution.logits
+        got = torch.log_softmax(actor(torch.as_tensor(obs)), -1)
+    assert torch.allclose(want, got, atol=2e-2)   # fp16 weights
+
+
+def test_checkpoint_errors(tmp_dirs):
+    from stable_baselines3 import PPO
+    cfg = ppo.PPOConfig(name="bad", hidden=(8,))
+    model = PPO("MlpPolicy", SelfPlayVecEnv(1), policy_kwargs={"net_arch": [8]}, device="cpu")
+    stem = ppo.export_actor(model, cfg, "final", {})
+    with pytest.raises(CheckpointError, match="trained on layout 'counter_circuit', not 'multi_strategy'"):
+        load_actor(stem, layout="multi_strategy")
+    stem.with_suffix(".safetensors").write_bytes(b"not a safetensors file")
+    with pytest.raises(CheckpointError, match="corrupt"):
+        load_actor(stem)
+    with pytest.raises(CheckpointError, match="missing"):
+        load_actor(stem.parent / "nothing_here")
