@@ -58,7 +58,19 @@ def _mep(layout: str) -> list[PPOConfig]:
                                               prioritized_beta=3.0, total_steps=5_000_000, snapshots=(1.0,))]
 
 
+COMEDI_SEEDS = (0, 1, 2)
+
+
+def _comedi(layout: str) -> list[PPOConfig]:
+    members = [replace(BASE, layout=layout, name=f"comedi_s{s}", seed=400 + s, total_steps=4_000_000,
+                       xp_min_pool="comedi_members", xp_coef=0.5) for s in COMEDI_SEEDS]
+    return members + [replace(BASE, layout=layout, name="comedi", seed=500, partners="comedi_pool",
+                              total_steps=5_000_000, snapshots=(1.0,))]
+
+
 FAMILIES: dict[str, Family] = {
+    "comedi": Family(f"CoMeDi-style: {len(COMEDI_SEEDS)} members minimising cross-play with earlier ones "
+                     "(with mixed play), then the best response to their checkpoints", _comedi),
     "mep": Family(f"MEP: {len(MEP_SEEDS)} members with the population-entropy bonus, then the prioritized "
                   "best response to their init/mid/final checkpoints", _mep),
     "selfplay": Family(f"{len(SELFPLAY_SEEDS)} self-play seeds x 5-8M samples (~7-11 min each)", _selfplay),

@@ -91,7 +91,17 @@ def _mep_pool(names: list[str]) -> list[str]:
     return sorted(n for n in names if n.startswith("mep_s"))
 
 
+def _comedi_members(names: list[str]) -> list[str]:
+    return sorted(n for n in names if n.startswith("comedi_s") and n[8:].isdigit())
+
+
+def _comedi_pool(names: list[str]) -> list[str]:
+    return sorted(n for n in names if n.startswith("comedi_s"))
+
+
 POOLS: dict[str, Pool] = {
+    "comedi_members": Pool("CoMeDi members' final checkpoints (cross-play minimisation)", _comedi_members),
+    "comedi_pool": Pool("CoMeDi members at init, mid and final (best-response partners)", _comedi_pool),
     "mep_members": Pool("MEP members' final checkpoints (stage 1 entropy bonus)", _mep_members),
     "mep_pool": Pool("MEP members at init, mid and final (stage 2 partners)", _mep_pool),
     "fcp_pool": Pool("self-play seeds at init, mid and final checkpoints", _fcp_pool),

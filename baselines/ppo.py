@@ -47,6 +47,8 @@ class PPOConfig:
     entropy_pool: str = ""             # MEP stage 1: population whose mean policy the bonus is against
     entropy_alpha: float = 0.01        # MEP population-entropy coefficient
     prioritized_beta: float = 0.0      # MEP stage 2: > 0 samples partners by rank(1/return)**beta
+    xp_min_pool: str = ""              # CoMeDi: earlier members whose cross-play score is minimised
+    xp_coef: float = 0.5               # CoMeDi cross-play penalty weight
     total_steps: int = 2_000_000       # learner samples (self-play: 2 per kitchen step)
     horizon: int = 400
     num_kitchens: int = 32
@@ -170,6 +172,11 @@ class Progress(BaseCallback):
 
 def make_env(cfg: PPOConfig):
     from .populations import load_population_partner, pool_members
+    if cfg.xp_min_pool:
+        from .comedi import CrossPlayMinVecEnv
+        earlier = pool_members(cfg.xp_min_pool, cfg.layout, exclude=cfg.name)
+        return CrossPlayMinVecEnv(cfg.num_kitchens, earlier, layout=cfg.layout, horizon=cfg.horizon,
+                                  xp_coef=cfg.xp_coef, seed=cfg.seed)
     if not cfg.partners:
         env = SelfPlayVecEnv(cfg.num_kitchens, layout=cfg.layout, horizon=cfg.horizon)
         if cfg.entropy_pool:

@@ -156,7 +156,7 @@ class ScriptedPolicy(PolicyBase):
     def __init__(self, style: ScriptedStyle, layout: str | Layout, seed: int = 0):
         self.style = style
         self.layout = load_layout(layout) if isinstance(layout, str) else layout
-        self.name = style.name
+        self.name = f"scripted_{style.name}"   # the name the policy registry lists it under
         self.obs_shape = (self.layout.width, self.layout.height, NUM_CHANNELS)
         self._kitchen = _kitchen(self.layout)
         self._destination = {Obj.SOUP: lambda s, b: self._nearest(s, b, self._kitchen.serving),

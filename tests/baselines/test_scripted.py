@@ -44,7 +44,8 @@ def test_every_style_acts_validly(plays, layout):
         actions, _, _ = plays[layout, style]
         assert actions.dtype == np.int64 and actions.min() >= 0 and actions.max() < NUM_ACTIONS, style
         policy = scripted_policy(style, layout)
-        assert isinstance(policy, Policy) and policy.obs_type is ObsType.LOSSLESS and policy.name == style
+        assert isinstance(policy, Policy) and policy.obs_type is ObsType.LOSSLESS
+        assert policy.name == f"scripted_{style}"
         obs = encode(policy.layout, OvercookedVectorEnv(1, layout=layout).state, ObsType.LOSSLESS, HORIZON)[0, 0]
         assert policy.obs_shape == obs.shape and 0 <= policy.act(obs) < NUM_ACTIONS
 
