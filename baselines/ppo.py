@@ -213,6 +213,7 @@ def train(cfg: PPOConfig) -> Path:
     if hasattr(env, "set_learner"):
         env.set_learner(model.policy)
     callback = Progress(cfg, run_dir, done)
+    callback.init_callback(model)   # so saving works even when nothing is left to train
     remaining = cfg.total_steps - model.num_timesteps
     if remaining > 0:
         model.learn(remaining, callback=callback, reset_num_timesteps=False)
