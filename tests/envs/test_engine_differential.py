@@ -61,3 +61,31 @@ def test_goal_directed_rollouts_match_reference(layout_name, seed):
     counts = _rollout_and_compare(layout_name, "goal", seed, steps=400, check_lossless_every=5)
     # The rollouts must exercise the interesting rules, or the comparison proves little.
     assert counts["pottings"] > 10 and counts["deliveries"] >= 1, counts
+
+
+@pytest.mark.parametrize("layout_name", LAYOUTS)
+def test_random_states_match_reference(layout_name):
+    """Arbitrary kitchens (items everywhere, pots in every phase), each stepped a few times."""
+    from dizco_envs.overcooked.state_dict import from_state_dict as ours_from
+    from overcooked.mdp.overcooked_mdp import OvercookedState
+
+    from .random_states import random_state_dict
+
+    layout = load_layout(layout_name)
+    ref = ReferenceKitchen(layout)
+    rng = np.random.default_rng(7)
+    for k in range(300):
+        d = random_state_dict(layout, rng, timestep=int(rng.integers(0, 390)))
+        ours = ours_from(layout, d)
+        ref_state = OvercookedState.from_dict(d)
+        for t in range(4):
+            # Interacting often is the point: most random states sit next to something.
+            joint = rng.choice(6, size=(1, 2), p=[0.1, 0.1, 0.1, 0.1, 0.1, 0.5])
+            result = step(layout, ours, joint, track_events=True)
+            ref_state, info = ref.step(ref_state, tuple(int(a) for a in joint[0]))
+            assert canonical(to_state_dict(layout, ours)) == canonical(ref_state.to_dict()), (k, t, d, joint)
+            assert list(result.sparse[0]) == list(info["sparse_reward_by_agent"])
+            assert list(result.shaped[0]) == list(info["shaped_reward_by_agent"])
+            for e, name in enumerate(EVENT_TYPES):
+                assert list(result.events[0, :, e]) == info["event_infos"][name], (k, t, name)
+            np.testing.assert_array_equal(encode_lossless(layout, ours, HORIZON)[0], ref.lossless(ref_state, HORIZON))
