@@ -186,6 +186,8 @@ class BCPolicy(NeuralPolicy):
     after an auto-reset). One instance plays one seat: use two instances for a BC-BC pair.
     """
 
+    stateless = False   # the unstuck rule remembers each kitchen's recent poses
+
     def __init__(self, actor: MlpActor, meta: ActorMeta, stochastic: bool = True, seed: int | None = None,
                  unstuck: bool = True, stuck_time: int = 3):
         if ObsType.parse(meta.obs_type) is not ObsType.FEATURIZED or tuple(meta.obs_shape) != (FEATURIZED_SIZE,):

@@ -91,6 +91,7 @@ class OvercookedParallelEnv(ParallelEnv):
             self._state = EngineState.initial(self.layout)
         self._score = 0
         self.agents = list(AGENTS)
+        self._bind_kernel()
         infos = {a: {"shaped_reward": 0, "sparse_reward": 0, "events": ()} for a in AGENTS}
         return self._observe(), infos
 
@@ -108,17 +109,21 @@ class OvercookedParallelEnv(ParallelEnv):
         joint[0, 1] = self._action(AGENTS[1], actions[AGENTS[1]])
         result = self._result
         if self.obs_type is ObsType.LOSSLESS:
-            obs = self._step_and_encode(joint)
+            out = np.empty(self._obs_buffer_shape, np.float32)
+            fired_any = step_encode_kernel(*self._kernel_args, out)
+            obs_pair = out.reshape(self._obs_pair_shape)
+            obs = {AGENTS[0]: obs_pair[0], AGENTS[1]: obs_pair[1]}
         else:
             engine.step(self.layout, self._state, joint, track_events=True, validate=False, out=result)
             obs = self._observe()
+            fired_any = result.events.any()
         sparse, shaped = result.sparse[0].tolist(), result.shaped[0].tolist()
         team = sparse[0] + sparse[1]
         self._score += team
         done = bool(self._state.timestep[0] >= self.horizon)
         reward = float(team)
         fired: tuple[list, list] = ([], [])
-        if result.events.any():
+        if fired_any:
             for p, k in zip(*np.nonzero(result.events[0])):
                 fired[p].append(EVENT_TYPES[k])
         a0, a1 = AGENTS
@@ -141,16 +146,15 @@ class OvercookedParallelEnv(ParallelEnv):
                              "(NORTH, SOUTH, EAST, WEST, STAY, INTERACT)")
         return a
 
-    def _step_and_encode(self, joint: np.ndarray) -> dict[str, np.ndarray]:
-        """The engine step and the lossless encoding in one compiled call (the hot path)."""
+    def _bind_kernel(self) -> None:
+        """Collect the compiled step's arguments once per episode (the state arrays change at reset)."""
         lay, s, r = self.layout, self._state, self._result
-        out = np.empty((1, NUM_PLAYERS, lay.num_cells, NUM_CHANNELS), np.float32)
-        step_encode_kernel(lay.terrain, lay.facing_cell, lay.move_table, lay.order_value, lay.best_value,
-                           lay.pot_cells, lay.counter_cells, lay.cook_time, s.pos, s.facing, s.held, s.held_ings,
-                           s.held_tick, s.obj, s.ings, s.tick, s.timestep, joint, r.sparse, r.shaped, r.events,
-                           True, base_planes(lay), self.horizon, ITEM_CHANNEL, out)
-        obs = out.reshape(NUM_PLAYERS, lay.width, lay.height, NUM_CHANNELS)
-        return {AGENTS[0]: obs[0], AGENTS[1]: obs[1]}
+        self._kernel_args = (lay.terrain, lay.facing_cell, lay.move_table, lay.order_value, lay.best_value,
+                             lay.pot_cells, lay.counter_cells, lay.cook_time, s.pos, s.facing, s.held, s.held_ings,
+                             s.held_tick, s.obj, s.ings, s.tick, s.timestep, self._joint, r.sparse, r.shaped,
+                             r.events, True, base_planes(lay), self.horizon, ITEM_CHANNEL)
+        self._obs_buffer_shape = (1, NUM_PLAYERS, lay.num_cells, NUM_CHANNELS)
+        self._obs_pair_shape = (NUM_PLAYERS, lay.width, lay.height, NUM_CHANNELS)
 
     def _observe(self) -> dict[str, np.ndarray]:
         obs = encode(self.layout, self._state, self.obs_type, self.horizon)[0]

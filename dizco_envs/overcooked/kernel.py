@@ -275,7 +275,10 @@ def encode_kernel(terrain, base, cook_time, horizon, pos, facing, held, held_ing
 def step_encode_kernel(terrain, facing_cell, move_table, order_value, best_value, pot_cells, counter_cells,
                        cook_time, pos, facing, held, held_ings, held_tick, obj, ings, tick, timestep,
                        actions, sparse, shaped, ev, track, base, horizon, item_channel, out):
-    """``step_kernel`` then ``encode_kernel`` in one call: a single env pays one dispatch per step."""
+    """``step_kernel`` then ``encode_kernel`` in one call: a single env pays one dispatch per step.
+
+    Returns whether any event fired (so the caller skips building event names when none did).
+    """
     sparse[:] = 0
     shaped[:] = 0
     if track:
@@ -285,3 +288,10 @@ def step_encode_kernel(terrain, facing_cell, move_table, order_value, best_value
                 actions, sparse, shaped, ev, track)
     encode_kernel(terrain, base, cook_time, horizon, pos, facing, held, held_ings, obj, ings, tick,
                   timestep, item_channel, out)
+    if track:
+        for b in range(ev.shape[0]):
+            for p in range(2):
+                for e in range(ev.shape[2]):
+                    if ev[b, p, e]:
+                        return True
+    return False
