@@ -1,0 +1,104 @@
+"""Every knob of the DiZCo agent as a frozen dataclass; the paper's values are the references.
+
+Shape glossary (used across ``dizco_agent``; W, H = grid width, height; C = 26 lossless channels):
+
+- state planes ``s``           (W, H, C) float32, the reference lossless encoding, ego first
+- dynamic planes ``x``         (C_dyn, W, H) with C_dyn = len(DYNAMIC_CHANNELS) = 20: the
+                               channels a world model generates; the 6 static map channels are
+                               copied from the layout, never generated
+- a future                     (H, C_dyn, W, H), H = ``horizon`` (32) steps after the current state
+- an ego plan ``a``            (H,) action ids in 0..5; one-hot (H, 6) inside the proposer
+- candidates / imagined        plans (I, H); futures (I, J, H, C_dyn, W, H) - all I x J in one batch
+- partner id                   int in [0, num_partners); ``num_partners`` is the "dropped" id (CFG)
+- reward-to-go                 float, the team reward still to come in the episode (scaled by
+                               ``rtg_scale`` inside the proposer)
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from dizco_envs.overcooked.lossless import NUM_CHANNELS, STATIC
+
+# Channels the world model generates: everything but the static map (10-15).
+DYNAMIC_CHANNELS: tuple[int, ...] = tuple(c for c in range(NUM_CHANNELS) if not (STATIC.start <= c < STATIC.stop))
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    layout: str = "counter_circuit"
+    expert: str = "expert"             # the cooperator whose seat is the ego
+    episodes_per_partner: int = 40     # 400-step episodes of the expert with each training partner
+    episodes_per_shard: int = 20
+    horizon: int = 400
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class WorldModelConfig:
+    """G(s_{t+1..t+H} | s_t, a_ego_{t..t+H-1}, partner id): a denoiser over H future frames."""
+
+    layout: str = "counter_circuit"
+    horizon: int = 32                  # H_fixed in the paper
+    num_partners: int = 27             # set from the training manifest; index num_partners = dropped
+    base_channels: int = 128
+    channel_mults: tuple[int, ...] = (1, 2)
+    frame_embed: int = 128             # each (C_dyn, W, H) frame is embedded to this width
+    cond_dropout: float = 0.1          # classifier-free guidance dropout of each condition
+    sigma_data: float = 0.5            # EDM preconditioning
+    lr: float = 1e-4
+    batch_size: int = 64
+    train_steps: int = 20_000
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class ProposerConfig:
+    """A(a_{t..t+H-1} | s_{t-N..t}, reward-to-go): a denoiser over H-step ego action sequences."""
+
+    layout: str = "counter_circuit"
+    horizon: int = 32
+    history: int = 4                   # N past states besides the current one
+    base_channels: int = 64
+    channel_mults: tuple[int, ...] = (1, 2, 4)
+    cond_dropout: float = 0.1
+    rtg_scale: float = 100.0           # reward-to-go is divided by this before embedding
+    sigma_data: float = 0.5
+    lr: float = 1e-4
+    batch_size: int = 64
+    train_steps: int = 20_000
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class SamplerConfig:
+    steps: int = 4                     # few-step EDM (Euler / Heun) sampler
+    sigma_min: float = 0.002
+    sigma_max: float = 80.0
+    rho: float = 7.0
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Algorithm 1's knobs. Paper (offline): I=10, J=5; real time: I=5, J=2; H=32, H_plan=8, rtg=150."""
+
+    num_candidates: int = 5            # I
+    sims_per_candidate: int = 2        # J
+    horizon: int = 32                  # H_fixed
+    plan_steps: int = 8                # H_plan <= H_fixed: actions executed from the best plan
+    reward_to_go: float = 150.0
+    proposer_guidance: float = 1.5     # CFG weight on the reward-to-go condition
+    world_guidance: float = 1.0        # CFG weight on the action / partner conditions
+    partner_mode: str = "infer"        # "unconditional" | "infer" | "oracle"
+    sampler: SamplerConfig = field(default_factory=SamplerConfig)
+    device: str = "auto"               # "auto" picks CUDA when present
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class RuntimeConfig:
+    """The asynchronous action queue (paper section 4.2, appendix B)."""
+
+    queue_size: int = 32               # H_fixed actions at most
+    replan_threshold: int = 4          # re-plan when fewer actions than this remain
+    synchronous: bool = False          # True: plan in the caller's thread (offline evaluation)
+    fallback_action: int = 4           # STAY when the queue is empty

@@ -1,0 +1,1 @@
+"""Planning with the models: reward on imagined states, inverse dynamics, search, partner inference."""
