@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from dizco_envs.human_data import load_games
+from dizco_envs.human_data import HUMAN_LAYOUT_NAMES, load_games
 from dizco_envs.overcooked.constants import DEFAULT_HORIZON
 from dizco_envs.overcooked.layouts import load_layout
 from dizco_envs.overcooked.lossless import NUM_CHANNELS, encode_lossless
@@ -85,6 +85,14 @@ class Chunks:
                 "steps": int(self.actions.size), "obs_shape": list(self.obs_shape),
                 "chunks_per_source": {n: int(c) for n, c in zip(self.names, counts) if c},
                 **{k: v for k, v in self.meta.items() if k not in ("pairs",)}}
+
+
+def concat(parts: list[Chunks]) -> Chunks:
+    """One set of the chunks of ``parts``, which must share their ``names``."""
+    if len({c.names for c in parts}) != 1:
+        raise ValueError("only chunks with the same names can be joined")
+    return Chunks(*(np.concatenate([getattr(c, f) for c in parts]) for f in ("obs", "actions", "source", "partner")),
+                  parts[0].names, parts[0].meta)
 
 
 def _to_uint8(obs: np.ndarray) -> np.ndarray:
@@ -249,3 +257,48 @@ def load_chunks(path: str | os.PathLike, layout: str | None = None) -> Chunks:
     if meta.get("kind") == "human":
         _check_human_split(meta.get("split", ""))
     return chunks
+
+
+# ----------------------------------------------------------------------------- building and splitting
+def build_data(cfg: DataConfig, command: str = "") -> None:
+    """Collect and store the population chunks, and the human train chunks where the layout has them."""
+    pop = collect_population(cfg)
+    pop = Chunks(pop.obs, pop.actions, pop.source, pop.partner, pop.names, pop.meta | {"command": command})
+    print(f"{len(pop)} population chunks -> {save_chunks(pop, data_dir(cfg.layout) / POPULATION_FILE)}")
+    if cfg.layout not in HUMAN_LAYOUT_NAMES:
+        print(f"{cfg.layout} has no human data: GAMMA-HA will use the human-like partners' chunks")
+        return
+    hum = human_chunks(cfg.layout, HUMAN_SPLIT, cfg.chunk_len)
+    hum = Chunks(hum.obs, hum.actions, hum.source, hum.partner, hum.names, hum.meta | {"command": command})
+    print(f"{len(hum)} human train chunks -> {save_chunks(hum, data_dir(cfg.layout) / HUMAN_FILE)}")
+
+
+def split(n: int, val_frac: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Seeded (train, val) indices; the same seed gives the base and HA runs the same population split."""
+    perm = np.random.default_rng(seed).permutation(n)
+    k = max(1, int(round(n * val_frac))) if n > 1 else 0
+    return np.sort(perm[k:]), np.sort(perm[:k])
+
+
+def training_sets(layout: str, ha: bool, val_frac: float, seed: int) -> tuple[dict[str, Chunks], dict[str, Any]]:
+    """Train/val chunk sets, ``pop_*`` always and ``hum_*`` (human or human-like) for HA, and a summary."""
+    folder = data_dir(layout)
+    pop = load_chunks(folder / POPULATION_FILE, layout)
+    tr, va = split(len(pop), val_frac, seed)
+    sets = {"pop_train": pop.select(tr), "pop_val": pop.select(va)}
+    summary: dict[str, Any] = {"population": pop.summary()}
+    if not ha:
+        return sets, summary
+    if layout in HUMAN_LAYOUT_NAMES:
+        hum = load_chunks(folder / HUMAN_FILE, layout)   # load_chunks re-checks split == "train"
+        tr, va = split(len(hum), val_frac, seed)
+        sets |= {"hum_train": hum.select(tr), "hum_val": hum.select(va)}
+        summary["human"] = hum.summary() | {"source": "human games of the train split only"}
+    else:   # no human data on this layout (nothing transfers across grids): human-like partners stand in
+        like = human_like_names(pop.names)
+        sets |= {"hum_train": sets["pop_train"].of_sources(like), "hum_val": sets["pop_val"].of_sources(like)}
+        summary["human"] = {"source": f"{layout} has no human data; population chunks of the human-like "
+                                      f"partners {like} stand in", "chunks": len(sets["hum_train"]) + len(sets["hum_val"])}
+    if not len(sets["hum_train"]):
+        raise ValueError(f"no human or human-like chunks for {layout!r}")
+    return sets, summary

@@ -19,6 +19,11 @@ from dizco_envs.sb3_vec import PartnerViews
 from .policy import Policy
 
 
+def _takes_only(policy) -> bool:
+    import inspect
+    return "only" in inspect.signature(policy.act_batch).parameters
+
+
 class PopulationPartner:
     """Partner function for ``PartnerVecEnv``: per-kitchen members, resampled at episode ends."""
 
@@ -30,6 +35,7 @@ class PopulationPartner:
         self.rng = np.random.default_rng(seed)
         self.weights = None if weights is None else np.asarray(weights, float) / np.sum(weights)
         self.assignment = self._draw(num_kitchens)
+        self._only = [_takes_only(m) for m in self.members]
         for k, m in enumerate(self.members):
             if hasattr(m, "seed"):
                 m.seed(seed * 1000 + k)
@@ -49,6 +55,8 @@ class PopulationPartner:
             obs = views(member.obs_type)
             if getattr(member, "stateless", False):
                 actions[rows] = member.act_batch(obs[rows])
+            elif self._only[k]:
+                actions[rows] = member.act_batch(obs, only=rows)[rows]
             else:
                 # A stateful member keeps per-row memory: it sees every kitchen so row k stays kitchen k.
                 actions[rows] = member.act_batch(obs)[rows]

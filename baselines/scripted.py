@@ -174,13 +174,23 @@ class ScriptedPolicy(PolicyBase):
     def reset(self) -> None:
         self._memory = None
 
-    def act_batch(self, observations: np.ndarray) -> np.ndarray:
+    def act_batch(self, observations: np.ndarray, only: np.ndarray | None = None) -> np.ndarray:
+        """Actions for every row; with ``only``, just those kitchens are planned (others get STAY).
+
+        ``only`` lets a population give this player a few of many kitchens while row k stays
+        kitchen k for the per-row memory (planning is a Python loop, so skipping rows matters).
+        """
         obs = self._check(observations, batched=True)
-        s = decode_lossless(self.layout, obs)
+        rows = np.arange(len(obs)) if only is None else np.asarray(only, np.int64)
+        s = decode_lossless(self.layout, obs[rows])
         if self._memory is None or len(self._memory.step) != len(obs):
             self._memory = _Memory(len(obs), self.layout.num_cells)
-        out = np.array([self._act_row(s, b) for b in range(len(obs))], np.int64)
-        self._memory.step += 1
+        out = np.full(len(obs), STAY, np.int64)
+        full = EngineState.empty(len(obs), self.layout.num_cells)
+        full.assign(rows, s)
+        for b in rows:
+            out[b] = self._act_row(full, int(b))
+        self._memory.step[rows] += 1
         return out
 
     # -- one kitchen ---------------------------------------------------------------------------

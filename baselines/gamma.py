@@ -1,0 +1,427 @@
+"""GAMMA-style baseline (Liang et al. 2024): a generative partner model, and partners sampled from it.
+
+    python -m baselines.gamma data --layout counter_circuit          # chunks -> runs/<layout>/gamma/
+    python -m baselines.gamma train --layout counter_circuit         # -> checkpoints/<layout>/gamma_vae.*
+    python -m baselines.gamma train --layout counter_circuit --ha    # -> checkpoints/<layout>/gamma_vae_ha.*
+
+The model is a VAE over 100-step chunks of one player's play (``gamma_data``): the encoder maps
+each (lossless observation, one-hot action) pair through an MLP, mean-pools over the chunk and
+gives (mu, logvar) of a latent z; the decoder is a policy pi(a | obs, z). The loss is action
+cross-entropy per step plus beta * KL per chunk, beta warmed up from 0 so the decoder learns to
+use z before the prior pulls the posteriors together (against posterior collapse).
+
+GAMMA draws z ~ N(0, I) for every partner episode. GAMMA-HA fine-tunes the model on human TRAIN
+chunks mixed 50/50 with population chunks and draws z from the aggregated posterior of those
+human chunks (a stored chunk posterior picked at random, then sampled), steering partners
+towards human-like play. Multi-Strategy has no human data, so there HA means the human-like
+partners' chunks (bc_train and the scripted styles), and the metadata says so.
+
+Cooperators are ordinary PPO runs against ``load_gamma_partner`` (families ``gamma``, ``gamma_ha``).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shlex
+import sys
+import time
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from safetensors.torch import load_file, save_file
+from torch import nn
+
+from dizco_envs.overcooked.constants import NUM_ACTIONS
+from dizco_envs.overcooked.layouts import load_layout
+from dizco_envs.overcooked.observations import ObsType
+
+from . import gamma_data as gd
+from .neural import CheckpointError, _atomic_write
+from .policy import PolicyBase
+
+CHECKPOINTS = Path(__file__).resolve().parent / "checkpoints"
+NAMES = ("gamma_vae", "gamma_vae_ha")
+KIND = "gamma_vae"
+FORMAT_VERSION = 1
+# Fields that may change between a run and its resumption (they do not change the result).
+RESUMABLE_CHANGES = ("steps", "ha_steps", "checkpoint_every", "eval_every", "torch_threads")
+
+
+@dataclass(frozen=True)
+class GammaVAEConfig:
+    """Everything that determines a GAMMA VAE (the data aside); sized for < 10 CPU minutes."""
+
+    layout: str = "counter_circuit"
+    ha: bool = False                # fine-tune gamma_vae into gamma_vae_ha
+    latent_dim: int = 8
+    hidden: int = 256               # decoder width
+    enc_hidden: int = 128           # per-step encoder width
+    beta: float = 0.05              # KL weight (per chunk) against the per-step cross-entropy
+    kl_warmup_frac: float = 0.25    # beta ramps 0 -> beta over this share of steps (base run only)
+    steps: int = 2000               # base run gradient steps
+    ha_steps: int = 800             # HA fine-tuning steps, from the gamma_vae checkpoint
+    batch_chunks: int = 16
+    lr: float = 1e-3
+    ha_lr: float = 3e-4
+    human_frac: float = 0.5         # HA: share of each batch from human (or human-like) chunks
+    val_frac: float = 0.1
+    seed: int = 0
+    eval_every: int = 100
+    checkpoint_every: int = 250
+    torch_threads: int = 1
+
+    @property
+    def name(self) -> str:
+        return NAMES[int(self.ha)]
+
+
+class GammaVAE(nn.Module):
+    """Chunk encoder q(z | chunk) and latent-conditioned policy decoder pi(a | obs, z)."""
+
+    def __init__(self, obs_shape: tuple[int, ...], latent_dim: int = 8, hidden: int = 256, enc_hidden: int = 128):
+        super().__init__()
+        self.obs_shape, self.latent_dim = tuple(obs_shape), latent_dim
+        obs_dim = int(np.prod(obs_shape))
+        self.enc_step = nn.Sequential(nn.Linear(obs_dim + NUM_ACTIONS, enc_hidden), nn.ReLU(),
+                                      nn.Linear(enc_hidden, enc_hidden), nn.ReLU())
+        self.enc_out = nn.Linear(enc_hidden, 2 * latent_dim)
+        # z enters the decoder at the input and again at the hidden layer, so the 8 latent
+        # inputs are not drowned by the ~1,000 observation inputs.
+        self.dec_in = nn.Linear(obs_dim + latent_dim, hidden)
+        self.dec_mid = nn.Linear(hidden + latent_dim, hidden)
+        self.dec_head = nn.Linear(hidden, NUM_ACTIONS)
+
+    def encode(self, obs: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, L, *obs_shape), (B, L) -> mu, logvar (B, latent_dim)."""
+        b, length = actions.shape
+        x = torch.cat([obs.reshape(b, length, -1), F.one_hot(actions.long(), NUM_ACTIONS).float()], -1)
+        mu, logvar = self.enc_out(self.enc_step(x).mean(1)).chunk(2, -1)
+        return mu, logvar.clamp(-8.0, 4.0)
+
+    def logits(self, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """(N, *obs_shape), (N, latent_dim) -> (N, 6) action logits."""
+        h = torch.relu(self.dec_in(torch.cat([obs.reshape(obs.shape[0], -1), z], -1)))
+        h = torch.relu(self.dec_mid(torch.cat([h, z], -1)))
+        return self.dec_head(h)
+
+    def chunk_ce(self, obs: torch.Tensor, actions: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """Mean per-step action cross-entropy of chunks given one z per chunk."""
+        b, length = actions.shape
+        logits = self.logits(obs.reshape(b * length, *self.obs_shape), z.repeat_interleave(length, 0))
+        return F.cross_entropy(logits, actions.reshape(-1).long())
+
+
+def kl_standard_normal(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
+    """KL(q || N(0, I)) per chunk (summed over latent dims), averaged over chunks."""
+    return 0.5 * (mu.pow(2) + logvar.exp() - 1.0 - logvar).sum(-1).mean()
+
+
+def vae_loss(model: GammaVAE, obs: torch.Tensor, actions: torch.Tensor, beta: float
+             ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(loss, cross-entropy, KL) of a batch of chunks, with a reparameterized z sample."""
+    mu, logvar = model.encode(obs, actions)
+    z = mu + (0.5 * logvar).exp() * torch.randn_like(mu)
+    ce, kl = model.chunk_ce(obs, actions, z), kl_standard_normal(mu, logvar)
+    return ce + beta * kl, ce, kl
+
+
+def _tensors(chunks: gd.Chunks, idx: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+    return torch.from_numpy(chunks.obs[idx]).float(), torch.from_numpy(chunks.actions[idx].astype(np.int64))
+
+
+@torch.no_grad()
+def posteriors(model: GammaVAE, chunks: gd.Chunks, batch: int = 64) -> tuple[np.ndarray, np.ndarray]:
+    """(N, d) posterior means and standard deviations of every chunk."""
+    mus, stds = [], []
+    for i in range(0, len(chunks), batch):
+        mu, logvar = model.encode(*_tensors(chunks, np.arange(i, min(i + batch, len(chunks)))))
+        mus.append(mu.numpy())
+        stds.append((0.5 * logvar).exp().numpy())
+    return np.concatenate(mus), np.concatenate(stds)
+
+
+@torch.no_grad()
+def evaluate(model: GammaVAE, chunks: gd.Chunks, seed: int = 0, batch: int = 64) -> dict[str, float]:
+    """Cross-entropy with the posterior mean and with a prior sample (the gap = what z carries), KL."""
+    g = torch.Generator().manual_seed(seed)
+    ce_post = ce_prior = kl = 0.0
+    for i in range(0, len(chunks), batch):
+        idx = np.arange(i, min(i + batch, len(chunks)))
+        obs, act = _tensors(chunks, idx)
+        mu, logvar = model.encode(obs, act)
+        w = len(idx) / len(chunks)
+        ce_post += w * float(model.chunk_ce(obs, act, mu))
+        ce_prior += w * float(model.chunk_ce(obs, act, torch.randn(mu.shape, generator=g)))
+        kl += w * float(kl_standard_normal(mu, logvar))
+    return {"ce_posterior": round(ce_post, 4), "ce_prior": round(ce_prior, 4), "kl": round(kl, 4)}
+
+
+# ----------------------------------------------------------------------------- checkpoints
+def save_vae(model: GammaVAE, meta: dict[str, Any], stem: Path, bank: tuple[np.ndarray, np.ndarray] | None) -> Path:
+    """fp16 safetensors (weights, and the HA posterior bank) + JSON metadata, each written atomically."""
+    tensors = {k: v.detach().to(torch.float16).contiguous() for k, v in model.state_dict().items()}
+    if bank is not None:
+        tensors["z_bank_mu"] = torch.from_numpy(bank[0]).to(torch.float16)
+        tensors["z_bank_std"] = torch.from_numpy(bank[1]).to(torch.float16)
+    stem = Path(stem)
+    _atomic_write(stem.with_suffix(".safetensors"), lambda p: save_file(tensors, p))
+    text = json.dumps(meta, indent=1, default=list)
+    _atomic_write(stem.with_suffix(".json"), lambda p: Path(p).write_text(text))
+    return stem
+
+
+def load_vae(stem: Path, layout: str | None = None) -> tuple[GammaVAE, dict[str, Any], tuple[np.ndarray, np.ndarray] | None]:
+    """(model, metadata, posterior bank or None); CheckpointError names what is wrong."""
+    stem = Path(stem)
+    meta_path, weights_path = stem.with_suffix(".json"), stem.with_suffix(".safetensors")
+    if not meta_path.exists() or not weights_path.exists():
+        raise CheckpointError(f"checkpoint {stem.name!r} is missing {meta_path.name} or {weights_path.name}; "
+                              f"build it with python -m baselines.gamma train --layout {layout or '<layout>'}")
+    try:
+        meta = json.loads(meta_path.read_text())
+        kind, fmt, cfg = meta["kind"], meta["format_version"], meta["config"]
+        obs_shape = tuple(meta["obs_shape"])
+    except (json.JSONDecodeError, KeyError, TypeError) as e:
+        raise CheckpointError(f"checkpoint {stem.name!r}: unreadable metadata ({e})") from None
+    if kind != KIND or fmt != FORMAT_VERSION:
+        raise CheckpointError(f"checkpoint {stem.name!r} is a {kind!r} v{fmt}, not a {KIND!r} v{FORMAT_VERSION}")
+    if layout is not None:
+        if meta.get("layout") != layout:
+            raise CheckpointError(f"checkpoint {stem.name!r} was trained on layout {meta.get('layout')!r}, not {layout!r}")
+        lay = load_layout(layout)
+        if obs_shape[:2] != (lay.width, lay.height):
+            raise CheckpointError(f"checkpoint {stem.name!r} expects observations {obs_shape}, which do not fit {layout!r}")
+    model = GammaVAE(obs_shape, cfg["latent_dim"], cfg["hidden"], cfg["enc_hidden"])
+    try:
+        state = {k: v.float() for k, v in load_file(str(weights_path)).items()}
+        bank = (state.pop("z_bank_mu").numpy(), state.pop("z_bank_std").numpy()) if "z_bank_mu" in state else None
+        model.load_state_dict(state)
+    except Exception as e:   # safetensors raises several types on corrupt files
+        raise CheckpointError(f"checkpoint {stem.name!r}: weights do not match its metadata or are corrupt ({e})") from None
+    model.eval()
+    return model, meta, bank
+
+
+# ----------------------------------------------------------------------------- acting
+class VAEPolicy(PolicyBase):
+    """Plays one seat by sampling pi(a | obs, z), with one z per kitchen (row) held for an episode."""
+
+    obs_type = ObsType.LOSSLESS
+
+    def __init__(self, model: GammaVAE, meta: dict[str, Any], bank: tuple[np.ndarray, np.ndarray] | None = None,
+                 seed: int = 0):
+        self.model, self.meta, self.bank = model, meta, bank
+        self.name = meta.get("name", KIND)
+        self.obs_shape = tuple(model.obs_shape)
+        self.z: torch.Tensor | None = None
+        self.seed(seed)
+
+    def seed(self, seed: int) -> None:
+        self.rng = np.random.default_rng(seed)
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def sample_z(self, n: int) -> torch.Tensor:
+        """GAMMA: z ~ N(0, I). HA: a random stored chunk posterior, then a sample from it."""
+        eps = torch.randn((n, self.model.latent_dim), generator=self.generator)
+        if self.bank is None:
+            return eps
+        k = self.rng.integers(len(self.bank[0]), size=n)
+        return torch.from_numpy(self.bank[0][k]) + torch.from_numpy(self.bank[1][k]) * eps
+
+    def reset(self) -> None:
+        self.z = None
+
+    def reset_rows(self, rows: np.ndarray) -> None:
+        """New z for the given kitchens (an index array or a boolean mask), e.g. at their episode end."""
+        if self.z is None:
+            return
+        idx = np.flatnonzero(rows) if np.asarray(rows).dtype == bool else np.asarray(rows, np.int64)
+        if idx.size:
+            self.z[idx] = self.sample_z(idx.size)
+
+    @torch.no_grad()
+    def act_batch(self, observations: np.ndarray) -> np.ndarray:
+        obs = self._check(observations, batched=True)
+        if self.z is None or len(self.z) != len(obs):
+            self.z = self.sample_z(len(obs))
+        probs = torch.softmax(self.model.logits(torch.from_numpy(obs), self.z), -1)
+        return torch.multinomial(probs, 1, generator=self.generator)[:, 0].numpy()
+
+
+class VAEPartner:
+    """Partner function for ``PartnerVecEnv``: the VAE policy on the partner seat's lossless view."""
+
+    def __init__(self, policy: VAEPolicy, num_kitchens: int):
+        self.policy = policy
+        self.policy.z = policy.sample_z(num_kitchens)
+
+    def __call__(self, views) -> np.ndarray:
+        return self.policy.act_batch(views(ObsType.LOSSLESS))
+
+    def episode_end(self, done: np.ndarray) -> None:
+        self.policy.reset_rows(np.asarray(done, bool))
+
+
+def load_gamma_policy(name: str, layout: str, seed: int = 0) -> VAEPolicy:
+    if name not in NAMES:
+        raise ValueError(f"unknown GAMMA model {name!r}; valid: {', '.join(NAMES)}")
+    return VAEPolicy(*load_vae(CHECKPOINTS / layout / name, layout=layout), seed=seed)
+
+
+def load_gamma_partner(name: str, layout: str, num_kitchens: int, seed: int = 0) -> VAEPartner:
+    """The pool hook for ``ppo.make_env``: ``partners="gamma_vae"`` or ``"gamma_vae_ha"``."""
+    return VAEPartner(load_gamma_policy(name, layout, seed), num_kitchens)
+
+
+# ----------------------------------------------------------------------------- training
+def command_line(prog: str, cfg: Any) -> str:
+    defaults, args = type(cfg)(), ["python", "-m", "baselines.gamma", prog]
+    for f in fields(cfg):
+        v = getattr(cfg, f.name)
+        if v == getattr(defaults, f.name) and f.name != "layout":
+            continue
+        flag = "--" + f.name.replace("_", "-")
+        args += [flag] if isinstance(v, bool) else [flag, *map(str, v)] if isinstance(v, tuple) else [flag, str(v)]
+    return shlex.join(args)
+
+
+def _save_state(path: Path, state: dict[str, Any]) -> None:
+    tmp = path.with_suffix(".tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+def train(cfg: GammaVAEConfig, progress: bool = True) -> Path:
+    """Train (or resume) gamma_vae / gamma_vae_ha and export it; returns the checkpoint stem."""
+    from tqdm import tqdm
+    torch.set_num_threads(cfg.torch_threads)
+    sets, data_summary = gd.training_sets(cfg.layout, cfg.ha, cfg.val_frac, cfg.seed)
+    run_dir = gd.data_dir(cfg.layout)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    state_path = run_dir / f"{cfg.name}_train.pt"
+    torch.manual_seed(cfg.seed)
+    model = GammaVAE(sets["pop_train"].obs_shape, cfg.latent_dim, cfg.hidden, cfg.enc_hidden)
+    if cfg.ha:   # GAMMA-HA starts from the population model
+        base, base_meta, _ = load_vae(CHECKPOINTS / cfg.layout / NAMES[0], layout=cfg.layout)
+        if tuple(base_meta["obs_shape"]) != model.obs_shape:
+            raise CheckpointError("gamma_vae's observation shape differs from the data's; retrain it")
+        model.load_state_dict(base.state_dict())
+    steps, lr = (cfg.ha_steps, cfg.ha_lr) if cfg.ha else (cfg.steps, cfg.lr)
+    opt = torch.optim.Adam(model.parameters(), lr=lr)
+    rng = np.random.default_rng(cfg.seed)
+    step, history, seconds = 0, [], 0.0
+    if state_path.exists():
+        saved = torch.load(state_path, weights_only=False)
+        diff = [k for k, v in asdict(cfg).items() if saved["config"].get(k) != v and k not in RESUMABLE_CHANGES]
+        if diff:
+            raise ValueError(f"{state_path} was made with other settings ({', '.join(diff)}); delete it to start over")
+        model.load_state_dict(saved["model"])
+        opt.load_state_dict(saved["optim"])
+        step, history, seconds = saved["step"], saved["history"], saved["seconds"]
+        torch.set_rng_state(saved["torch_rng"])
+        rng.bit_generator.state = saved["np_rng"]
+        print(f"resuming {cfg.name} at step {step}")
+    n_hum = int(round(cfg.human_frac * cfg.batch_chunks)) if cfg.ha else 0
+    warm = 0 if cfg.ha else cfg.kl_warmup_frac * steps
+    val_set = sets["hum_val"] if cfg.ha and len(sets["hum_val"]) else sets["pop_val"]
+    bar = tqdm(total=steps, initial=step, desc=f"{cfg.layout}/{cfg.name}", unit="step", disable=not progress)
+    t0 = time.time() - seconds
+    while step < steps:
+        model.train()
+        beta = cfg.beta * min(1.0, step / warm) if warm > 0 else cfg.beta
+        parts = [(sets["pop_train"], cfg.batch_chunks - n_hum)] + ([(sets["hum_train"], n_hum)] if n_hum else [])
+        obs, act = (torch.cat(t) for t in zip(*(_tensors(c, rng.integers(len(c), size=k)) for c, k in parts if k)))
+        loss, ce, kl = vae_loss(model, obs, act, beta)
+        opt.zero_grad()
+        loss.backward()
+        nn.utils.clip_grad_norm_(model.parameters(), 5.0)
+        opt.step()
+        step += 1
+        bar.update(1)
+        row = {"step": step, "loss": round(float(loss), 4), "ce": round(float(ce), 4), "kl": round(float(kl), 4),
+               "beta": round(beta, 5)}
+        if step % cfg.eval_every == 0 or step == steps:
+            model.eval()
+            row |= {f"val_{k}": v for k, v in evaluate(model, val_set, seed=cfg.seed).items()}
+            bar.set_postfix(ce=row["ce"], val_ce=row["val_ce_posterior"], kl=row["kl"])
+        history.append(row)
+        if step % cfg.checkpoint_every == 0 or step == steps:
+            _save_state(state_path, {"config": asdict(cfg), "model": model.state_dict(), "optim": opt.state_dict(),
+                                     "step": step, "history": history, "seconds": time.time() - t0,
+                                     "torch_rng": torch.get_rng_state(), "np_rng": rng.bit_generator.state})
+    bar.close()
+    model.eval()
+    plot_losses(history, run_dir / f"{cfg.name}_loss.png", f"{cfg.layout}/{cfg.name}")
+    bank = posteriors(model, gd.concat([sets["hum_train"], sets["hum_val"]])) if cfg.ha else None
+    stats = {"steps": step, "train_seconds": round(time.time() - t0, 1), "first": history[0] if history else {},
+             "last": history[-1] if history else {}, "val_population": evaluate(model, sets["pop_val"], cfg.seed)}
+    if cfg.ha:
+        stats["val_human"] = evaluate(model, sets["hum_val"], cfg.seed)
+    meta = {"name": cfg.name, "layout": cfg.layout, "kind": KIND, "obs_type": "lossless",
+            "obs_shape": list(model.obs_shape), "config": asdict(cfg), "command": command_line("train", cfg),
+            "data": data_summary, "stats": stats, "format_version": FORMAT_VERSION,
+            "z_prior": f"aggregated posterior of {len(bank[0])} chunks (z_bank_mu / z_bank_std): "
+                       f"{data_summary['human']['source']}" if cfg.ha else "standard normal N(0, I)"}
+    return save_vae(model, meta, CHECKPOINTS / cfg.layout / cfg.name, bank)
+
+
+def plot_losses(history: list[dict], png: Path, title: str) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    if not history:
+        return
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    s = np.array([h["step"] for h in history])
+    ce = np.array([h["ce"] for h in history])
+    w = max(1, len(ce) // 50)
+    ax.plot(s[w - 1:], np.convolve(ce, np.ones(w) / w, "valid"), label="train CE (smoothed)")
+    ev = [h for h in history if "val_ce_posterior" in h]
+    for key, label in (("val_ce_posterior", "val CE, posterior z"), ("val_ce_prior", "val CE, prior z")):
+        ax.plot([h["step"] for h in ev], [h[key] for h in ev], marker=".", label=label)
+    ax.set_xlabel("gradient step")
+    ax.set_ylabel("action cross-entropy (nats)")
+    ax2 = ax.twinx()
+    ax2.plot(s, [h["kl"] for h in history], color="grey", alpha=0.4, lw=0.8)
+    ax2.set_ylabel("KL per chunk (nats, grey)")
+    ax.legend(fontsize=7)
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(png, dpi=100)
+    plt.close(fig)
+
+
+# ----------------------------------------------------------------------------- CLI
+def _add_fields(parser: argparse.ArgumentParser, cls) -> None:
+    for f in fields(cls):
+        flag, default = "--" + f.name.replace("_", "-"), f.default
+        if isinstance(default, bool):
+            parser.add_argument(flag, action="store_true")
+        elif isinstance(default, tuple):
+            parser.add_argument(flag, nargs="*", default=list(default))
+        else:
+            parser.add_argument(flag, type=type(default), default=default)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="cmd", required=True)
+    _add_fields(sub.add_parser("data", help="collect population (and human train) chunks"), gd.DataConfig)
+    _add_fields(sub.add_parser("train", help="train gamma_vae (or, with --ha, gamma_vae_ha)"), GammaVAEConfig)
+    ns = vars(parser.parse_args(argv))
+    cmd = ns.pop("cmd")
+    if cmd == "data":
+        cfg = gd.DataConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in ns.items()})
+        gd.build_data(cfg, command_line("data", cfg))
+        return 0
+    print(f"exported {train(GammaVAEConfig(**ns))}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
