@@ -22,11 +22,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shlex
 import sys
 import time
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -290,12 +289,6 @@ def command_line(prog: str, cfg: Any) -> str:
     return shlex.join(args)
 
 
-def _save_state(path: Path, state: dict[str, Any]) -> None:
-    tmp = path.with_suffix(".tmp")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
-
-
 def train(cfg: GammaVAEConfig, progress: bool = True) -> Path:
     """Train (or resume) gamma_vae / gamma_vae_ha and export it; returns the checkpoint stem."""
     from tqdm import tqdm
@@ -351,12 +344,12 @@ def train(cfg: GammaVAEConfig, progress: bool = True) -> Path:
             bar.set_postfix(ce=row["ce"], val_ce=row["val_ce_posterior"], kl=row["kl"])
         history.append(row)
         if step % cfg.checkpoint_every == 0 or step == steps:
-            _save_state(state_path, {"config": asdict(cfg), "model": model.state_dict(), "optim": opt.state_dict(),
+            gd.save_state(state_path, {"config": asdict(cfg), "model": model.state_dict(), "optim": opt.state_dict(),
                                      "step": step, "history": history, "seconds": time.time() - t0,
                                      "torch_rng": torch.get_rng_state(), "np_rng": rng.bit_generator.state})
     bar.close()
     model.eval()
-    plot_losses(history, run_dir / f"{cfg.name}_loss.png", f"{cfg.layout}/{cfg.name}")
+    gd.plot_losses(history, run_dir / f"{cfg.name}_loss.png", f"{cfg.layout}/{cfg.name}")
     bank = posteriors(model, gd.concat([sets["hum_train"], sets["hum_val"]])) if cfg.ha else None
     stats = {"steps": step, "train_seconds": round(time.time() - t0, 1), "first": history[0] if history else {},
              "last": history[-1] if history else {}, "val_population": evaluate(model, sets["pop_val"], cfg.seed)}
@@ -368,32 +361,6 @@ def train(cfg: GammaVAEConfig, progress: bool = True) -> Path:
             "z_prior": f"aggregated posterior of {len(bank[0])} chunks (z_bank_mu / z_bank_std): "
                        f"{data_summary['human']['source']}" if cfg.ha else "standard normal N(0, I)"}
     return save_vae(model, meta, CHECKPOINTS / cfg.layout / cfg.name, bank)
-
-
-def plot_losses(history: list[dict], png: Path, title: str) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    if not history:
-        return
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    s = np.array([h["step"] for h in history])
-    ce = np.array([h["ce"] for h in history])
-    w = max(1, len(ce) // 50)
-    ax.plot(s[w - 1:], np.convolve(ce, np.ones(w) / w, "valid"), label="train CE (smoothed)")
-    ev = [h for h in history if "val_ce_posterior" in h]
-    for key, label in (("val_ce_posterior", "val CE, posterior z"), ("val_ce_prior", "val CE, prior z")):
-        ax.plot([h["step"] for h in ev], [h[key] for h in ev], marker=".", label=label)
-    ax.set_xlabel("gradient step")
-    ax.set_ylabel("action cross-entropy (nats)")
-    ax2 = ax.twinx()
-    ax2.plot(s, [h["kl"] for h in history], color="grey", alpha=0.4, lw=0.8)
-    ax2.set_ylabel("KL per chunk (nats, grey)")
-    ax.legend(fontsize=7)
-    ax.set_title(title)
-    fig.tight_layout()
-    fig.savefig(png, dpi=100)
-    plt.close(fig)
 
 
 # ----------------------------------------------------------------------------- CLI

@@ -15,6 +15,9 @@ from it. Its data here comes from two sources:
 
 Multi-Strategy has no human data (its grid differs, nothing transfers), so its HA variant uses
 the population chunks of the human-like partners (``human_like_names``) instead.
+
+The run files of a GAMMA build live under ``runs/<layout>/gamma/``: the chunk files, the resumable
+training states and the loss curves (``save_state``, ``plot_losses``).
 """
 from __future__ import annotations
 
@@ -302,3 +305,38 @@ def training_sets(layout: str, ha: bool, val_frac: float, seed: int) -> tuple[di
     if not len(sets["hum_train"]):
         raise ValueError(f"no human or human-like chunks for {layout!r}")
     return sets, summary
+
+
+# ----------------------------------------------------------------------------- training run files
+def save_state(path: Path, state: dict[str, Any]) -> None:
+    """Write a resumable training state atomically (a crash mid-write leaves the last one intact)."""
+    import torch
+    tmp = path.with_suffix(".tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+def plot_losses(history: list[dict], png: Path, title: str) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    if not history:
+        return
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    s = np.array([h["step"] for h in history])
+    ce = np.array([h["ce"] for h in history])
+    w = max(1, len(ce) // 50)
+    ax.plot(s[w - 1:], np.convolve(ce, np.ones(w) / w, "valid"), label="train CE (smoothed)")
+    ev = [h for h in history if "val_ce_posterior" in h]
+    for key, label in (("val_ce_posterior", "val CE, posterior z"), ("val_ce_prior", "val CE, prior z")):
+        ax.plot([h["step"] for h in ev], [h[key] for h in ev], marker=".", label=label)
+    ax.set_xlabel("gradient step")
+    ax.set_ylabel("action cross-entropy (nats)")
+    ax2 = ax.twinx()
+    ax2.plot(s, [h["kl"] for h in history], color="grey", alpha=0.4, lw=0.8)
+    ax2.set_ylabel("KL per chunk (nats, grey)")
+    ax.legend(fontsize=7)
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(png, dpi=100)
+    plt.close(fig)

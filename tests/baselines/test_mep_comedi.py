@@ -1,0 +1,80 @@
+"""MEP's population-entropy bonus and prioritized sampling; CoMeDi's mixed cross-play env."""
+from __future__ import annotations
+
+import numpy as np
+
+from baselines.comedi import CrossPlayMinVecEnv
+from baselines.mep import PopulationEntropyBonus, PrioritizedPartner
+from dizco_envs.overcooked.observations import ObsType
+from dizco_envs.sb3_vec import SelfPlayVecEnv
+
+
+class _Fixed:
+    """A stub member: always the same action, with known action probabilities."""
+
+    obs_type = ObsType.LOSSLESS
+    stateless = True
+
+    def __init__(self, action: int, p: float = 0.5):
+        self.action, self.p, self.name = action, p, f"fixed{action}"
+
+    def reset(self):
+        pass
+
+    def probs(self, obs):
+        out = np.full((len(obs), 6), (1 - self.p) / 5)
+        out[:, self.action] = self.p
+        return out
+
+    def act_batch(self, obs):
+        return np.full(len(obs), self.action)
+
+
+def test_entropy_bonus_is_minus_log_of_the_population_mean():
+    env = PopulationEntropyBonus(SelfPlayVecEnv(2, horizon=10, shaped_coef=0.0), [_Fixed(4, 0.5), _Fixed(0, 0.9)],
+                                 alpha=1.0)
+    env.reset()
+    _, rewards, _, _ = env.step(np.full(4, 4))   # STAY: probabilities 0.5 and 0.02 -> mean 0.26
+    np.testing.assert_allclose(rewards, -np.log(0.26), rtol=1e-5)
+
+
+def test_prioritized_sampling_favours_the_partner_scored_worst_with():
+    pop = PrioritizedPartner([_Fixed(0), _Fixed(1), _Fixed(2)], num_kitchens=3, seed=0, beta=3.0)
+    pop.assignment[:] = [0, 1, 2]
+    pop.record(np.array([100.0, 20.0, 60.0]), np.array([True, True, True]))
+    w = pop.update_weights()
+    assert w.argmax() == 1 and w.argmin() == 0
+    np.testing.assert_allclose(w, np.array([1, 27, 8]) / 36)
+
+
+def test_crossplay_min_env_rewards_and_slots():
+    env = CrossPlayMinVecEnv(8, [_Fixed(5)], horizon=30, xp_frac=0.25, mp_frac=0.25, xp_coef=0.5, shaped_coef=0.0)
+    assert (env.n_sp, env.n_xp, env.n_mp) == (4, 2, 2) and env.num_envs == 12
+    obs = env.reset()
+    assert obs.shape == (12, 8, 5, 26)
+    seats = env.seats.copy()
+    # Put a ready soup in the hands of every cross-play learner, facing the window: it delivers.
+    s = env.kitchens.state
+    layout = env.kitchens.layout
+    for i, k in enumerate(env.others[: env.n_xp]):
+        p = env.seats[i]
+        s.pos[k, p], s.facing[k, p] = layout.cell(6, 2), 2
+        s.pos[k, 1 - p] = layout.cell(1, 1)
+        s.held[k, p], s.held_ings[k, p], s.held_tick[k, p] = 4, 1, 20
+    actions = np.full(12, 4)
+    actions[8:10] = 5   # the cross-play learner slots interact
+    _, rewards, dones, _ = env.step(actions)
+    np.testing.assert_allclose(rewards[8:10], -10.0)   # -0.5 x 20: a shared success is penalised
+    assert not dones.any()
+    for _ in range(29):
+        _, _, dones, infos = env.step(np.full(12, 4))
+    assert dones.all() and all("terminal_observation" in i for i in infos)
+    np.testing.assert_array_equal(env.seats, 1 - seats)
+
+
+def test_first_member_is_plain_selfplay():
+    env = CrossPlayMinVecEnv(4, [], horizon=10)
+    assert (env.n_sp, env.n_xp, env.n_mp) == (4, 0, 0) and env.num_envs == 8
+    env.reset()
+    _, rewards, dones, _ = env.step(np.full(8, 4))
+    assert rewards.shape == (8,)

@@ -1,0 +1,25 @@
+"""Each benchmark command runs end to end with tiny settings and its output parses."""
+from __future__ import annotations
+
+import json
+
+from benchmarks import crossplay, env_speed
+
+
+def test_crossplay_tiny(tmp_path, capsys):
+    out, png = tmp_path / "xp.json", tmp_path / "xp.png"
+    crossplay.main(["--layout", "counter_circuit", "--episodes", "1", "--policies", "scripted_onion_first",
+                    "human_proxy", "--json", str(out), "--png", str(png)])
+    result = json.loads(out.read_text())
+    assert result["policies"] == ["scripted_onion_first", "human_proxy"]
+    mean = result["mean"]
+    assert mean[0][1] == mean[1][0] and len(mean) == 2
+    assert png.stat().st_size > 1000
+    assert "| scripted_onion_first |" in capsys.readouterr().out
+
+
+def test_env_speed_tiny(tmp_path):
+    out = tmp_path / "speed.json"
+    env_speed.main(["--seconds", "0.05", "--num-envs", "8", "--json", str(out)])
+    rates = json.loads(out.read_text())["rates"]
+    assert rates["ours_pettingzoo_step"] > 0 and rates["ours_batched_dynamics"] > 0
