@@ -336,7 +336,7 @@ def train(cfg: GammaVAEConfig, progress: bool = True) -> Path:
         opt.step()
         step += 1
         bar.update(1)
-        row = {"step": step, "loss": round(float(loss), 4), "ce": round(float(ce), 4), "kl": round(float(kl), 4),
+        row = {"step": step, "loss": round(loss.item(), 4), "ce": round(ce.item(), 4), "kl": round(kl.item(), 4),
                "beta": round(beta, 5)}
         if step % cfg.eval_every == 0 or step == steps:
             model.eval()

@@ -1,30 +1,77 @@
-"""The ``dizco`` command: subcommands follow the pipeline (data -> train -> evaluate -> play)."""
+"""The ``dizco`` command: subcommands follow the pipeline (data -> train -> evaluate -> play).
+
+    dizco data human                         convert the 2019 human trials (shipped already)
+    dizco data dizco --layout L              roll out the expert with every training partner
+    dizco train family F --layout L          a PPO family: selfplay, fcp, ppo_bc, mep, comedi, expert
+    dizco train bc --all                     the BC policies and the held-out human proxy
+    dizco train manifest --layout L          (re)write the training-population manifest
+    dizco evaluate B [args]                  a benchmark: crossplay, env_speed, ... (python -m benchmarks.B)
+
+Each subcommand forwards its remaining arguments to the module that owns the step, so
+``dizco train family selfplay --help`` shows that module's own options.
+"""
 from __future__ import annotations
 
 import argparse
+import runpy
 import sys
+from typing import Callable
 
 
-def _data_human(args: argparse.Namespace) -> int:
+def _human(rest: list[str]) -> int:
     from dizco_envs import human_data_cli
-    forwarded = []
-    if args.sdist:
-        forwarded += ["--sdist", args.sdist]
-    if args.out:
-        forwarded += ["--out", args.out]
-    return human_data_cli.main(forwarded)
+    return human_data_cli.main(rest)
+
+
+def _dizco_data(rest: list[str]) -> int:
+    from dizco_agent import dataset
+    return dataset.main(rest)
+
+
+def _family(rest: list[str]) -> int:
+    from baselines import families
+    return families.main(rest)
+
+
+def _bc(rest: list[str]) -> int:
+    from baselines import bc
+    return bc.main(rest)
+
+
+def _manifest(rest: list[str]) -> int:
+    from baselines import registry
+    return registry.main(rest + ["--write-manifest"])
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    # Benchmarks are the top floor: launch them by module name, as `python -m` would.
+    sys.argv = [f"benchmarks.{args.benchmark}", *args.rest]
+    try:
+        runpy.run_module(f"benchmarks.{args.benchmark}", run_name="__main__")
+    except SystemExit as e:
+        return int(e.code or 0)
+    return 0
+
+
+COMMANDS: dict[str, dict[str, Callable[[list[str]], int]]] = {
+    "data": {"human": _human, "dizco": _dizco_data},
+    "train": {"family": _family, "bc": _bc, "manifest": _manifest},
+}
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="dizco", description=__doc__)
+    parser = argparse.ArgumentParser(prog="dizco", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
-
-    data = sub.add_parser("data", help="build datasets")
-    data_sub = data.add_subparsers(dest="dataset", required=True)
-    human = data_sub.add_parser("human", help="convert the 2019 human-human Overcooked trials")
-    human.add_argument("--sdist", help="path to the overcooked-ai 1.1.0 sdist (downloaded with pip if omitted)")
-    human.add_argument("--out", help="output folder (default: the package's data folder)")
-    human.set_defaults(func=_data_human)
+    for command, steps in COMMANDS.items():
+        p = sub.add_parser(command, help=f"{command} steps: {', '.join(steps)}")
+        p.add_argument("step", choices=sorted(steps))
+        p.add_argument("rest", nargs=argparse.REMAINDER, help="arguments of that step")
+        p.set_defaults(func=lambda a, c=command: int(COMMANDS[c][a.step](a.rest) or 0))
+    ev = sub.add_parser("evaluate", help="run a benchmark (python -m benchmarks.NAME)")
+    ev.add_argument("benchmark", help="crossplay, env_speed, ...")
+    ev.add_argument("rest", nargs=argparse.REMAINDER)
+    ev.set_defaults(func=_evaluate)
     return parser
 
 

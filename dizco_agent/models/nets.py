@@ -1,0 +1,213 @@
+"""Small building blocks of the two denoisers: embeddings, FiLM residual blocks, a temporal U-Net.
+
+Both DiZCo models denoise a length-H sequence (H = 32): the world model a sequence of embedded
+frames, the proposer a sequence of one-hot actions. A 1D U-Net over time (as in Diffuser and
+Diffusion Policy) is the cheapest denoiser that sees the whole horizon: on a 2-core CPU a
+~1-3M parameter net runs in ~10-20 ms at batch 10-30, which is what a 4-step sampler inside
+a real-time planner can afford. Everything the sample does not depend on (noise level, state,
+partner, reward-to-go) enters through one conditioning vector that FiLM-modulates every block.
+
+Shape glossary (B = batch, L = sequence length, C = channels, D = ``cond_dim``):
+
+- sequences      (B, C, L)   channels-first, as ``nn.Conv1d`` wants; L divisible by 2**(levels-1)
+- conditioning   (B, D)      one vector per sample, shared by all time steps
+- state planes   (B, W, Hg, 26) channel-last, the lossless encoding (see ``dizco_envs``)
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor, nn
+
+
+class FourierFeatures(nn.Module):
+    """Scalar (B,) -> (B, dim) random Fourier features [cos, sin](2 pi f x).
+
+    Used for the EDM noise level c_noise = ln(sigma) / 4 and for the scaled reward-to-go.
+    The frequencies are a fixed buffer (saved with the weights), drawn from a seeded generator
+    so that two freshly built models agree.
+    """
+
+    def __init__(self, dim: int, std: float = 1.0, seed: int = 0):
+        super().__init__()
+        if dim % 2:
+            raise ValueError(f"FourierFeatures needs an even dim, got {dim}")
+        g = torch.Generator().manual_seed(seed)
+        self.register_buffer("freqs", torch.randn(dim // 2, generator=g) * std)
+
+    def forward(self, x: Tensor) -> Tensor:
+        angles = 2 * math.pi * x.float()[:, None] * self.freqs[None]
+        return torch.cat([angles.cos(), angles.sin()], dim=-1)
+
+
+class Normalizer(nn.Module):
+    """Per-channel affine map of the 26 lossless channels to [-1, 1], fitted on training data.
+
+    The planes are small integers (0-3 counts, cook time up to 20); diffusion wants values of
+    order one. ``lo``/``hi`` are buffers so the statistics travel inside the weights file and the
+    decoder can clamp generated values to the range seen in training.
+    """
+
+    def __init__(self, num_channels: int):
+        super().__init__()
+        self.register_buffer("lo", torch.zeros(num_channels))
+        self.register_buffer("hi", torch.ones(num_channels))
+
+    @torch.no_grad()
+    def fit(self, planes: Tensor) -> None:
+        """planes (..., C) channel-last. A channel that never varies keeps a range of width 1."""
+        flat = planes.reshape(-1, planes.shape[-1]).float()
+        lo = flat.min(0).values
+        hi = torch.maximum(flat.max(0).values, lo + 1)
+        self.lo.copy_(lo)
+        self.hi.copy_(hi)
+
+    def _affine(self, channels: slice | list[int] | None, shape: tuple[int, ...]) -> tuple[Tensor, Tensor]:
+        lo, hi = (self.lo, self.hi) if channels is None else (self.lo[channels], self.hi[channels])
+        return ((hi + lo) / 2).view(shape), ((hi - lo) / 2).view(shape)
+
+    def normalize(self, planes: Tensor, channels: list[int] | None = None, channel_dim: int = -1) -> Tensor:
+        """Channels along ``channel_dim`` (the subset ``channels`` of the 26 if given) -> ~[-1, 1]."""
+        shape = [1] * planes.dim()
+        shape[channel_dim] = -1
+        offset, scale = self._affine(channels, tuple(shape))
+        return (planes.float() - offset) / scale
+
+    def denormalize(self, x: Tensor, channels: list[int] | None = None, channel_dim: int = -1) -> Tensor:
+        shape = [1] * x.dim()
+        shape[channel_dim] = -1
+        offset, scale = self._affine(channels, tuple(shape))
+        return x * scale + offset
+
+
+class StateEncoder(nn.Module):
+    """State planes (B, W, Hg, 26) -> (B, out_dim): a 3x3 conv then an MLP over the whole grid.
+
+    The kitchens are tiny (8x5, 6x5), so flattening keeps every cell's identity (positions
+    matter: a dish on the counter next to the pot is not one on the far side) while the conv
+    gives neighbourhood features first. Input is expected already normalised.
+    """
+
+    def __init__(self, width: int, height: int, out_dim: int, channels: int = 26, hidden: int = 32):
+        super().__init__()
+        self.conv = nn.Conv2d(channels, hidden, 3, padding=1)
+        self.mlp = nn.Sequential(nn.SiLU(), nn.Flatten(), nn.Linear(hidden * width * height, out_dim),
+                                 nn.SiLU(), nn.Linear(out_dim, out_dim))
+
+    def forward(self, planes: Tensor) -> Tensor:
+        return self.mlp(self.conv(planes.permute(0, 3, 1, 2)))
+
+
+def _groups(channels: int, max_groups: int = 8) -> int:
+    g = min(max_groups, channels)
+    while channels % g:
+        g -= 1
+    return g
+
+
+class FiLMResBlock1d(nn.Module):
+    """(B, C_in, L), (B, D) -> (B, C_out, L): norm-act-conv, FiLM on the second norm, norm-act-conv.
+
+    FiLM (a per-channel scale and shift predicted from the conditioning vector) is how the
+    noise level and the conditions reach every layer. The last conv starts at zero so that each
+    block begins as the identity (a common trick that makes the first training steps stable).
+    """
+
+    def __init__(self, in_ch: int, out_ch: int, cond_dim: int, kernel: int = 3):
+        super().__init__()
+        self.norm1 = nn.GroupNorm(_groups(in_ch), in_ch)
+        self.conv1 = nn.Conv1d(in_ch, out_ch, kernel, padding=kernel // 2)
+        self.film = nn.Linear(cond_dim, 2 * out_ch)
+        self.norm2 = nn.GroupNorm(_groups(out_ch), out_ch)
+        self.conv2 = nn.Conv1d(out_ch, out_ch, kernel, padding=kernel // 2)
+        nn.init.zeros_(self.conv2.weight)
+        nn.init.zeros_(self.conv2.bias)
+        self.skip = nn.Conv1d(in_ch, out_ch, 1) if in_ch != out_ch else nn.Identity()
+        self.act = nn.SiLU()
+
+    def forward(self, x: Tensor, cond: Tensor) -> Tensor:
+        h = self.conv1(self.act(self.norm1(x)))
+        scale, shift = self.film(cond).unsqueeze(-1).chunk(2, dim=1)
+        h = self.norm2(h) * (1 + scale) + shift
+        return self.skip(x) + self.conv2(self.act(h))
+
+
+class Downsample1d(nn.Module):
+    """Halves L with a strided conv (learned, unlike pooling)."""
+
+    def __init__(self, ch: int):
+        super().__init__()
+        self.conv = nn.Conv1d(ch, ch, 3, stride=2, padding=1)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.conv(x)
+
+
+class Upsample1d(nn.Module):
+    """Doubles L with a transposed conv (kernel 4, stride 2: exact 2x, no checkerboard at k % s == 0)."""
+
+    def __init__(self, ch: int):
+        super().__init__()
+        self.conv = nn.ConvTranspose1d(ch, ch, 4, stride=2, padding=1)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.conv(x)
+
+
+class TemporalUNet(nn.Module):
+    """(B, in_ch, L), (B, cond_dim) -> (B, out_ch, L): a FiLM-conditioned 1D U-Net over time.
+
+    Level i works at length L / 2**i with ``base * mults[i]`` channels and ``blocks`` residual
+    blocks; one skip per level joins the matching up level; two blocks sit at the bottom. The
+    output head is pointwise (kernel 1): the temporal mixing has already happened, and a
+    pointwise head keeps a wide output (800 numbers per frame in the world model) cheap.
+    """
+
+    def __init__(self, in_ch: int, out_ch: int, cond_dim: int, base: int = 64,
+                 mults: tuple[int, ...] = (1, 2), blocks: int = 1):
+        super().__init__()
+        if not mults or blocks < 1:
+            raise ValueError("TemporalUNet needs at least one level and one block per level")
+        self.levels = len(mults)
+        chans = [base * m for m in mults]
+        self.in_conv = nn.Conv1d(in_ch, base, 3, padding=1)
+        self.down = nn.ModuleList()
+        self.downsample = nn.ModuleList()
+        prev = base
+        for i, ch in enumerate(chans):
+            self.down.append(nn.ModuleList(FiLMResBlock1d(prev if b == 0 else ch, ch, cond_dim) for b in range(blocks)))
+            self.downsample.append(Downsample1d(ch) if i < self.levels - 1 else nn.Identity())
+            prev = ch
+        self.mid = nn.ModuleList([FiLMResBlock1d(prev, prev, cond_dim), FiLMResBlock1d(prev, prev, cond_dim)])
+        self.up = nn.ModuleList()
+        self.upsample = nn.ModuleList()
+        for i in reversed(range(self.levels)):
+            ch = chans[i]
+            self.up.append(nn.ModuleList(FiLMResBlock1d(prev + ch if b == 0 else ch, ch, cond_dim) for b in range(blocks)))
+            self.upsample.append(Upsample1d(ch) if i > 0 else nn.Identity())
+            prev = ch
+        self.out = nn.Sequential(nn.GroupNorm(_groups(prev), prev), nn.SiLU(), nn.Conv1d(prev, out_ch, 1))
+
+    def forward(self, x: Tensor, cond: Tensor) -> Tensor:
+        if x.shape[-1] % (2 ** (self.levels - 1)):
+            raise ValueError(f"sequence length {x.shape[-1]} is not divisible by 2**{self.levels - 1}")
+        h = self.in_conv(x)
+        skips = []
+        for blocks, down in zip(self.down, self.downsample):
+            for block in blocks:
+                h = block(h, cond)
+            skips.append(h)
+            h = down(h)
+        for block in self.mid:
+            h = block(h, cond)
+        for blocks, up in zip(self.up, self.upsample):
+            h = torch.cat([h, skips.pop()], dim=1)
+            for block in blocks:
+                h = block(h, cond)
+            h = up(h)
+        return self.out(h)
+
+
+def count_parameters(module: nn.Module) -> int:
+    return sum(p.numel() for p in module.parameters())
