@@ -60,18 +60,18 @@ class GammaVAEConfig:
     latent_dim: int = 8
     hidden: int = 256               # decoder width
     enc_hidden: int = 128           # per-step encoder width
-    beta: float = 0.05              # KL weight (per chunk) against the per-step cross-entropy
+    beta: float = 0.01              # KL per chunk vs mean per-step CE: 1 / chunk_len = the plain ELBO
     kl_warmup_frac: float = 0.25    # beta ramps 0 -> beta over this share of steps (base run only)
-    steps: int = 2000               # base run gradient steps
-    ha_steps: int = 800             # HA fine-tuning steps, from the gamma_vae checkpoint
+    steps: int = 4000               # base run gradient steps (~0.06 s each on one core)
+    ha_steps: int = 1000            # HA fine-tuning steps, from the gamma_vae checkpoint
     batch_chunks: int = 16
     lr: float = 1e-3
     ha_lr: float = 3e-4
     human_frac: float = 0.5         # HA: share of each batch from human (or human-like) chunks
     val_frac: float = 0.1
     seed: int = 0
-    eval_every: int = 100
-    checkpoint_every: int = 250
+    eval_every: int = 200
+    checkpoint_every: int = 500
     torch_threads: int = 1
 
     @property
@@ -180,7 +180,8 @@ def load_vae(stem: Path, layout: str | None = None) -> tuple[GammaVAE, dict[str,
     meta_path, weights_path = stem.with_suffix(".json"), stem.with_suffix(".safetensors")
     if not meta_path.exists() or not weights_path.exists():
         raise CheckpointError(f"checkpoint {stem.name!r} is missing {meta_path.name} or {weights_path.name}; "
-                              f"build it with python -m baselines.gamma train --layout {layout or '<layout>'}")
+                              f"build it with python -m baselines.gamma train --layout {layout or '<layout>'}"
+                              f"{' --ha' if stem.name.endswith('_ha') else ''}")
     try:
         meta = json.loads(meta_path.read_text())
         kind, fmt, cfg = meta["kind"], meta["format_version"], meta["config"]
@@ -304,6 +305,7 @@ def train(cfg: GammaVAEConfig, progress: bool = True) -> Path:
         if tuple(base_meta["obs_shape"]) != model.obs_shape:
             raise CheckpointError("gamma_vae's observation shape differs from the data's; retrain it")
         model.load_state_dict(base.state_dict())
+        base_on_human = evaluate(model, sets["hum_val"], cfg.seed)   # what fine-tuning gains, for the stats
     steps, lr = (cfg.ha_steps, cfg.ha_lr) if cfg.ha else (cfg.steps, cfg.lr)
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     rng = np.random.default_rng(cfg.seed)
@@ -311,6 +313,7 @@ def train(cfg: GammaVAEConfig, progress: bool = True) -> Path:
     if state_path.exists():
         saved = torch.load(state_path, weights_only=False)
         diff = [k for k, v in asdict(cfg).items() if saved["config"].get(k) != v and k not in RESUMABLE_CHANGES]
+        diff += ["data"] if saved.get("data") != data_summary["population"]["chunks"] else []
         if diff:
             raise ValueError(f"{state_path} was made with other settings ({', '.join(diff)}); delete it to start over")
         model.load_state_dict(saved["model"])
@@ -346,6 +349,7 @@ def train(cfg: GammaVAEConfig, progress: bool = True) -> Path:
         if step % cfg.checkpoint_every == 0 or step == steps:
             gd.save_state(state_path, {"config": asdict(cfg), "model": model.state_dict(), "optim": opt.state_dict(),
                                      "step": step, "history": history, "seconds": time.time() - t0,
+                                     "data": data_summary["population"]["chunks"],
                                      "torch_rng": torch.get_rng_state(), "np_rng": rng.bit_generator.state})
     bar.close()
     model.eval()
@@ -354,7 +358,7 @@ def train(cfg: GammaVAEConfig, progress: bool = True) -> Path:
     stats = {"steps": step, "train_seconds": round(time.time() - t0, 1), "first": history[0] if history else {},
              "last": history[-1] if history else {}, "val_population": evaluate(model, sets["pop_val"], cfg.seed)}
     if cfg.ha:
-        stats["val_human"] = evaluate(model, sets["hum_val"], cfg.seed)
+        stats |= {"val_human": evaluate(model, sets["hum_val"], cfg.seed), "val_human_gamma_vae": base_on_human}
     meta = {"name": cfg.name, "layout": cfg.layout, "kind": KIND, "obs_type": "lossless",
             "obs_shape": list(model.obs_shape), "config": asdict(cfg), "command": command_line("train", cfg),
             "data": data_summary, "stats": stats, "format_version": FORMAT_VERSION,

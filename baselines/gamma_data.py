@@ -119,7 +119,7 @@ class DataConfig:
 
     layout: str = "counter_circuit"
     episodes_per_pair: int = 4       # kitchens run in parallel per pairing
-    cross_partners: int = 2          # per policy, this many others it also plays with
+    cross_partners: int = 3          # per policy, this many others it also plays with
     horizon: int = DEFAULT_HORIZON   # the horizon cooperators train at
     chunk_len: int = CHUNK_LEN
     seed: int = 0

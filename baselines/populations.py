@@ -126,7 +126,7 @@ def pool_names(pool: str, layout: str, exclude: str = "") -> list[str]:
     names = [n for n in POOLS[pool].select(available(layout)) if n != exclude and not n.startswith(exclude + "_")] \
         if exclude else POOLS[pool].select(available(layout))
     if any(n in HELD_OUT for n in names):
-        raise ValueError("the human proxy is held out: it never joins a training pool")
+        raise ValueError(f"held-out partners {HELD_OUT} never join a training pool")
     return names
 
 

@@ -25,7 +25,8 @@ from .neural import ActorMeta, CheckpointError, NeuralPolicy, load_actor
 from .policy import Policy
 
 CHECKPOINTS = Path(__file__).resolve().parent / "checkpoints"
-HELD_OUT = ("human_proxy",)
+# Evaluation-only partners: never in a training population, a pool, the dataset or tuning.
+HELD_OUT = ("human_proxy", "scripted_human_like")
 # Policies trained *as cooperators* (baselines, the expert) are not training partners.
 COOPERATOR_PREFIXES = ("fcp", "ppo_bc", "expert", "gamma", "mep_br", "comedi_br")
 PARTNER_PREFIXES = ("scripted_", "sp_s", "mep_", "comedi_", "bc_train")

@@ -87,6 +87,10 @@ SCRIPTED_STYLES: MappingProxyType[str, ScriptedStyle] = MappingProxyType({s.name
     ScriptedStyle("lazy", "a cook that stands idle about half of the time",
                   idle_start_prob=0.15, idle_steps=(4, 12)),
     ScriptedStyle("noisy", "a competent cook that acts at random 30% of the time", random_action_prob=0.3),
+    # Held out of every training population (see registry.HELD_OUT): an evaluation partner that
+    # pauses and slips like the 2019 human players (about half of their recorded actions are STAY).
+    ScriptedStyle("human_like", "held out: a cook that pauses often and sometimes slips",
+                  random_action_prob=0.1, idle_start_prob=0.1, idle_steps=(2, 6)),
 )})
 
 

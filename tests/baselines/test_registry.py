@@ -65,14 +65,16 @@ def test_wrong_observation_shape_is_a_clear_error():
 @pytest.mark.parametrize("layout", LAYOUTS)
 def test_human_proxy_never_trains_anything(layout):
     names = registry.available(layout)
-    assert "human_proxy" not in registry.training_population_names(names)
-    for pool in POOLS:
-        assert "human_proxy" not in pool_names(pool, layout)
+    for held_out in registry.HELD_OUT:
+        assert held_out in names
+        assert held_out not in registry.training_population_names(names)
+        for pool in POOLS:
+            assert held_out not in pool_names(pool, layout)
     try:
         manifest = registry.training_population(layout)
     except FileNotFoundError:
         return
-    assert "human_proxy" not in [e.name for e in manifest]
+    assert not set(registry.HELD_OUT) & {e.name for e in manifest}
     ids = [e.partner_id for e in manifest]
     assert len(set(ids)) == len(ids)
 

@@ -1,0 +1,406 @@
+"""The DiZCo offline dataset: the expert cooperator with every training partner, both seats.
+
+Why: both diffusion models learn from joint trajectories of a strong cooperator with a diverse
+population (paper section 4). The world model needs ego-view frames, the ego's actions and the
+partner's id; the action proposer needs state histories and the reward still to come.
+
+Generation (``generate`` / ``main``, the ``dizco data`` command): for each partner of the
+training manifest, all its episodes run together in one ``OvercookedVectorEnv``; episode k has
+the expert in seat ``k % 2`` so both seats are covered. Each partner's episodes are cut into
+shards of ``episodes_per_shard`` episodes, written atomically (tmp file + ``os.replace``) as
+compressed npz files under ``runs/<layout>/data/``. Rerunning skips partners whose shards all
+exist; a partner is seeded from its id alone, so a rerun reproduces exactly the same episodes.
+
+Shard format (E episodes of T steps; planes hold only the 20 dynamic channels, since the six
+static map channels are the layout's and are restored on load; values are small integers):
+
+- ``planes``         (E, T+1, 20, W, H) uint8  ego-view dynamic planes of s_0..s_T (DYNAMIC_CHANNELS)
+- ``ego_action``     (E, T) uint8   the expert's action at t
+- ``partner_action`` (E, T) uint8   the partner's action at t
+- ``reward``         (E, T) int16   team reward of the transition s_t -> s_{t+1}
+- ``timestep``       (E, T+1) int16
+- ``partner_id``     (E,) int16;  ``ego_seat`` (E,) uint8;  ``episode`` (E,) int32 (index within the partner)
+- ``meta``           JSON string: layout, expert, partner name, horizon, channel order
+
+``WindowDataset`` serves training windows from shards and needs no torch.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from dizco_envs.overcooked.constants import Action
+from dizco_envs.overcooked.layouts import Layout, load_layout
+from dizco_envs.overcooked.lossless import NUM_CHANNELS, STATIC, base_planes
+
+from .config import DYNAMIC_CHANNELS, DataConfig
+
+RUNS = Path("runs")
+NUM_DYNAMIC = len(DYNAMIC_CHANNELS)
+_DYN = np.array(DYNAMIC_CHANNELS)
+PAD_ACTION = int(Action.STAY)     # ego action reported past an episode end (masked out)
+
+
+# -- plane formats --------------------------------------------------------------------------
+
+def dynamic_planes(planes: np.ndarray) -> np.ndarray:
+    """(..., W, H, 26) full planes -> (..., 20, W, H) dynamic planes (the world model's frames)."""
+    return np.moveaxis(np.asarray(planes)[..., _DYN], -1, -3)
+
+
+def full_planes(layout: Layout, x: np.ndarray) -> np.ndarray:
+    """(..., 20, W, H) dynamic planes -> (..., W, H, 26) float32, static map copied from the layout."""
+    x = np.moveaxis(np.asarray(x), -3, -1)
+    out = np.empty(x.shape[:-1] + (NUM_CHANNELS,), np.float32)
+    out[..., _DYN] = x
+    out[..., STATIC] = base_planes(layout)[:, STATIC].reshape(layout.width, layout.height, -1)
+    return out
+
+
+# -- generation -----------------------------------------------------------------------------
+
+def data_dir(layout: str, out: str | Path | None = None) -> Path:
+    return Path(out) if out is not None else RUNS / layout / "data"
+
+
+def shard_name(partner_id: int, index: int) -> str:
+    return f"p{partner_id:03d}_s{index:03d}.npz"
+
+
+def _shard_ranges(cfg: DataConfig) -> list[tuple[int, int]]:
+    step = cfg.episodes_per_shard
+    return [(a, min(a + step, cfg.episodes_per_partner)) for a in range(0, cfg.episodes_per_partner, step)]
+
+
+def _check_not_held_out(name: str, policy=None) -> None:
+    """The human proxy is for evaluation only; nothing of it may enter the training data."""
+    from baselines.bc import is_evaluation_only
+    from baselines.registry import HELD_OUT
+    assert name not in HELD_OUT, f"held-out policy {name!r} must never appear in the DiZCo dataset"
+    meta = getattr(policy, "meta", None)
+    assert meta is None or not is_evaluation_only(meta), f"{name!r} is an evaluation-only checkpoint"
+
+
+def rollout_partner(cfg: DataConfig, partner_name: str, partner_id: int) -> dict[str, np.ndarray]:
+    """Every episode of the expert with one partner, in one batched env; arrays as in a shard."""
+    from baselines import registry
+    from dizco_envs.overcooked.observations import ObsType, encode
+    from dizco_envs.overcooked.vector import OvercookedVectorEnv
+
+    _check_not_held_out(partner_name)
+    _check_not_held_out(cfg.expert)
+    base_seed = cfg.seed * 100_003 + partner_id * 1_009
+    expert = registry.load(cfg.expert, layout=cfg.layout, seed=base_seed)
+    partner = registry.load(partner_name, layout=cfg.layout, agent="player_1", seed=base_seed + 1)
+    _check_not_held_out(partner_name, partner)
+    for p, s in ((expert, base_seed), (partner, base_seed + 1)):
+        if hasattr(p, "seed"):
+            p.seed(s)
+        p.reset()
+    n, t_max = cfg.episodes_per_partner, cfg.horizon
+    vec = OvercookedVectorEnv(n, layout=cfg.layout, horizon=t_max, obs_type="lossless")
+    obs = vec.reset(seed=base_seed)
+    lay = vec.layout
+    rows = np.arange(n)
+    seat = (rows % 2).astype(np.int64)
+    planes = np.empty((n, t_max + 1, NUM_DYNAMIC, lay.width, lay.height), np.uint8)
+    ego_a = np.empty((n, t_max), np.uint8)
+    partner_a = np.empty((n, t_max), np.uint8)
+    reward = np.empty((n, t_max), np.int16)
+    joint = np.empty((n, 2), np.int64)
+
+    def record(t: int, lossless: np.ndarray) -> None:
+        ego_view = lossless[rows, seat]
+        if ego_view.max(initial=0) > 255 or ego_view.min(initial=0) < 0:
+            raise ValueError("plane values do not fit uint8")
+        planes[:, t] = dynamic_planes(ego_view)
+
+    for t in range(t_max):
+        record(t, obs)
+        views = {ObsType.LOSSLESS: obs}
+        for policy in (expert, partner):
+            if policy.obs_type not in views:
+                views[policy.obs_type] = encode(lay, vec.state, policy.obs_type, t_max)
+        a_e = expert.act_batch(views[expert.obs_type][rows, seat])
+        a_p = partner.act_batch(views[partner.obs_type][rows, 1 - seat])
+        joint[rows, seat], joint[rows, 1 - seat] = a_e, a_p
+        ego_a[:, t], partner_a[:, t] = a_e, a_p
+        obs, rew, _, done, infos = vec.step(joint)
+        reward[:, t] = rew
+        if t == t_max - 1:
+            assert done.all()
+            record(t_max, infos["final_obs"])
+    meta = {"layout": cfg.layout, "expert": cfg.expert, "partner": partner_name, "horizon": t_max,
+            "dynamic_channels": list(DYNAMIC_CHANNELS), "config": asdict(cfg)}
+    return {"planes": planes, "ego_action": ego_a, "partner_action": partner_a, "reward": reward,
+            "timestep": np.broadcast_to(np.arange(t_max + 1, dtype=np.int16), (n, t_max + 1)).copy(),
+            "partner_id": np.full(n, partner_id, np.int16), "ego_seat": seat.astype(np.uint8),
+            "episode": rows.astype(np.int32), "meta": np.array(json.dumps(meta))}
+
+
+def _write_atomic(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        np.savez_compressed(f, **arrays)
+    os.replace(tmp, path)
+
+
+def _resolve_partners(layout: str, partners: Sequence | None):
+    """(name, id) pairs: the manifest, or the given entries / names (names get ids 0, 1, ...)."""
+    from baselines import registry
+    if partners is None:
+        entries = [(e.name, e.partner_id) for e in registry.training_population(layout)]
+    else:
+        entries = [(p, i) if isinstance(p, str) else (p.name, p.partner_id) for i, p in enumerate(partners)]
+    for name, _ in entries:
+        _check_not_held_out(name)
+    return entries
+
+
+def _check_config(folder: Path, cfg: DataConfig, entries) -> None:
+    """Refuse to resume into a folder made with another config (mixed data is silently wrong)."""
+    doc = {"config": asdict(cfg), "partners": [{"name": n, "partner_id": i} for n, i in entries]}
+    path = folder / "config.json"
+    if path.exists():
+        old = json.loads(path.read_text())
+        if old.get("config") != doc["config"]:
+            raise ValueError(f"{folder} holds data made with another config ({old.get('config')}); "
+                             f"use another --out or remove it")
+        known = {p["name"]: p["partner_id"] for p in old.get("partners", [])}
+        clash = [n for n, i in entries if n in known and known[n] != i]
+        if clash:
+            raise ValueError(f"partner ids changed for {clash} since {path} was written")
+        merged = {p["name"]: p for p in old.get("partners", [])} | {p["name"]: p for p in doc["partners"]}
+        doc["partners"] = sorted(merged.values(), key=lambda p: p["partner_id"])
+    folder.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(doc, indent=1))
+    os.replace(tmp, path)
+
+
+def summarize(folder: Path, entries) -> dict:
+    """Episodes, steps and team reward (mean, std) per partner, read back from the shards."""
+    per_partner = []
+    for name, pid in entries:
+        returns, seats = [], []
+        for path in sorted(folder.glob(f"p{pid:03d}_s*.npz")):
+            with np.load(path) as z:
+                returns.append(z["reward"].astype(np.int64).sum(axis=1))
+                seats.append(z["ego_seat"])
+        r = np.concatenate(returns) if returns else np.zeros(0)
+        s = np.concatenate(seats) if seats else np.zeros(0)
+        per_partner.append({
+            "partner": name, "partner_id": pid, "episodes": int(r.size),
+            "mean": float(r.mean()) if r.size else float("nan"), "std": float(r.std()) if r.size else float("nan"),
+            "mean_ego_seat_0": float(r[s == 0].mean()) if (s == 0).any() else float("nan"),
+            "mean_ego_seat_1": float(r[s == 1].mean()) if (s == 1).any() else float("nan"),
+        })
+    return {"partners": per_partner, "episodes": sum(p["episodes"] for p in per_partner)}
+
+
+def generate(cfg: DataConfig, out: str | Path | None = None, partners: Sequence | None = None,
+             progress: bool = True) -> dict:
+    """Write every missing shard and the summary; returns the summary (also ``summary.json``).
+
+    ``partners`` overrides the manifest (names or ``PartnerEntry``s) for smoke runs and tests.
+    """
+    from tqdm import tqdm
+
+    folder = data_dir(cfg.layout, out)
+    entries = _resolve_partners(cfg.layout, partners)
+    _check_config(folder, cfg, entries)
+    ranges = _shard_ranges(cfg)
+    todo = [(n, i) for n, i in entries if not all((folder / shard_name(i, k)).exists() for k in range(len(ranges)))]
+    steps = 0
+    start = time.perf_counter()
+    bar = tqdm(total=len(todo) * cfg.episodes_per_partner * cfg.horizon, unit="step", unit_scale=True,
+               disable=not progress, desc=f"data {cfg.layout}")
+    for name, pid in todo:
+        bar.set_postfix_str(name)
+        arrays = rollout_partner(cfg, name, pid)
+        for k, (a, b) in enumerate(ranges):
+            path = folder / shard_name(pid, k)
+            if not path.exists():
+                _write_atomic(path, {key: (v if v.ndim == 0 else v[a:b]) for key, v in arrays.items()})
+        steps += cfg.episodes_per_partner * cfg.horizon
+        bar.update(cfg.episodes_per_partner * cfg.horizon)
+    bar.close()
+    elapsed = time.perf_counter() - start
+    summary = summarize(folder, entries)
+    summary.update(layout=cfg.layout, expert=cfg.expert, horizon=cfg.horizon,
+                   steps=summary["episodes"] * cfg.horizon, generated_steps=steps,
+                   steps_per_s=steps / elapsed if steps else None,
+                   bytes_on_disk=sum(p.stat().st_size for p in folder.glob("p*_s*.npz")))
+    tmp = folder / "summary.json.tmp"
+    tmp.write_text(json.dumps(summary, indent=1))
+    os.replace(tmp, folder / "summary.json")
+    return summary
+
+
+def format_summary(summary: dict) -> str:
+    lines = [f"{summary['layout']}: expert {summary['expert']}, {summary['episodes']} episodes, "
+             f"{summary['steps']} steps, {summary['bytes_on_disk'] / 2**20:.1f} MiB"]
+    if summary.get("steps_per_s"):
+        lines[0] += f", generated {summary['generated_steps']} steps at {summary['steps_per_s']:.0f} steps/s"
+    for p in summary["partners"]:
+        lines.append(f"  {p['partner_id']:3d} {p['partner']:<28s} n={p['episodes']:3d}  "
+                     f"{p['mean']:6.1f} ± {p['std']:5.1f}  (ego seat 0: {p['mean_ego_seat_0']:.1f}, "
+                     f"seat 1: {p['mean_ego_seat_1']:.1f})")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    d = DataConfig()
+    parser = argparse.ArgumentParser(prog="dizco data", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--layout", default=d.layout)
+    parser.add_argument("--expert", default=d.expert)
+    parser.add_argument("--episodes-per-partner", type=int, default=d.episodes_per_partner)
+    parser.add_argument("--episodes-per-shard", type=int, default=d.episodes_per_shard)
+    parser.add_argument("--horizon", type=int, default=d.horizon)
+    parser.add_argument("--seed", type=int, default=d.seed)
+    parser.add_argument("--out", help="output folder (default runs/<layout>/data)")
+    parser.add_argument("--partners", help="comma-separated names instead of the manifest (smoke runs only)")
+    parser.add_argument("--no-progress", action="store_true")
+    args = parser.parse_args(argv)
+    cfg = DataConfig(layout=args.layout, expert=args.expert, episodes_per_partner=args.episodes_per_partner,
+                     episodes_per_shard=args.episodes_per_shard, horizon=args.horizon, seed=args.seed)
+    partners = args.partners.split(",") if args.partners else None
+    summary = generate(cfg, out=args.out, partners=partners, progress=not args.no_progress)
+    print(format_summary(summary))
+    return 0
+
+
+# -- training windows -----------------------------------------------------------------------
+
+class WindowDataset:
+    """Training windows (s_t, s_{t-N..t}, s_{t+1..t+H}, a_t..a_{t+H-1}, partner, reward-to-go).
+
+    Windows start at every step t of every episode. A window never crosses an episode end:
+    with ``pad_end`` (default) steps past the end repeat the final state s_T, the ego actions
+    there are STAY and ``mask`` (H,) is False for them; with ``pad_end=False`` windows that
+    would cross the end are skipped (the last H steps of an episode start no window).
+    History before the episode start repeats s_0. All shards are held in memory (uint8).
+
+    ``__getitem__`` returns numpy arrays: ``state`` (W, H, 26) float32, ``history``
+    (N+1, W, H, 26), ``future`` (H, 20, W, H), ``ego_actions`` (H,) int64, ``mask`` (H,) bool,
+    ``rewards`` (H,) float32 (team reward of each future transition), ``partner_id`` int,
+    ``rtg`` float (team reward from t to the episode end), ``timestep`` int.
+    ``batch(indices)`` returns the same keys stacked, built in one vectorized pass.
+    """
+
+    def __init__(self, shards: Sequence[str | Path] | str | Path, horizon: int = 32, history: int = 4,
+                 pad_end: bool = True, _arrays: dict | None = None):
+        self.horizon, self.history, self.pad_end = int(horizon), int(history), bool(pad_end)
+        self._arrays = _arrays if _arrays is not None else self._load(shards)
+        a = self._arrays
+        self.layout = load_layout(a["layout"])
+        self.num_steps = a["reward"].shape[1]
+        t = self.num_steps
+        last = t if pad_end else t - self.horizon + 1
+        if last <= 0:
+            raise ValueError(f"episodes of {t} steps are shorter than the horizon {self.horizon}")
+        n = a["reward"].shape[0]
+        self._ep = np.repeat(np.arange(n), last)
+        self._t = np.tile(np.arange(last), n)
+
+    @staticmethod
+    def _load(shards) -> dict:
+        if isinstance(shards, (str, Path)):
+            p = Path(shards)
+            shards = sorted(p.glob("p*_s*.npz")) if p.is_dir() else [p]
+        if not shards:
+            raise ValueError("no shards given")
+        parts: dict[str, list] = {k: [] for k in ("planes", "ego_action", "reward", "partner_id", "ego_seat")}
+        layout = None
+        for path in shards:
+            with np.load(path) as z:
+                meta = json.loads(str(z["meta"]))
+                if layout is not None and meta["layout"] != layout:
+                    raise ValueError(f"shard {path} is of layout {meta['layout']!r}, not {layout!r}")
+                if tuple(meta["dynamic_channels"]) != DYNAMIC_CHANNELS:
+                    raise ValueError(f"shard {path} stores another channel order")
+                layout = meta["layout"]
+                for k in parts:
+                    parts[k].append(z[k])
+        arrays = {k: np.concatenate(v) for k, v in parts.items()}
+        reward = arrays["reward"].astype(np.float32)
+        arrays["rtg"] = np.cumsum(reward[:, ::-1], axis=1)[:, ::-1].copy()   # sum of reward[t:]
+        arrays["layout"] = layout
+        return arrays
+
+    @property
+    def num_episodes(self) -> int:
+        return self._arrays["reward"].shape[0]
+
+    @property
+    def partner_ids(self) -> np.ndarray:
+        """(E,) partner id of each episode."""
+        return self._arrays["partner_id"].astype(np.int64)
+
+    def __len__(self) -> int:
+        return self._ep.size
+
+    def __getitem__(self, i: int) -> dict:
+        if not -len(self) <= i < len(self):
+            raise IndexError(i)
+        out = self.batch(np.array([i % len(self)]))
+        return {k: (v[0].item() if v.ndim == 1 and k in ("partner_id", "rtg", "timestep") else v[0])
+                for k, v in out.items()}
+
+    def batch(self, indices: np.ndarray) -> dict[str, np.ndarray]:
+        a, lay = self._arrays, self.layout
+        idx = np.asarray(indices, np.int64)
+        e, t = self._ep[idx][:, None], self._t[idx][:, None]
+        last = self.num_steps                                              # index of s_T
+        hist_t = np.maximum(t - self.history + np.arange(self.history + 1), 0)
+        k = np.arange(self.horizon)
+        fut_t = np.minimum(t + 1 + k, last)
+        act_t = t + k
+        mask = act_t < last
+        act_t = np.minimum(act_t, last - 1)
+        history = full_planes(lay, a["planes"][e, hist_t])
+        return {
+            "state": history[:, -1].copy(),
+            "history": history,
+            "future": a["planes"][e, fut_t].astype(np.float32),
+            "ego_actions": np.where(mask, a["ego_action"][e, act_t], PAD_ACTION).astype(np.int64),
+            "mask": mask,
+            "rewards": np.where(mask, a["reward"][e, act_t], 0).astype(np.float32),
+            "partner_id": a["partner_id"][e[:, 0]].astype(np.int64),
+            "rtg": a["rtg"][e[:, 0], t[:, 0]].astype(np.float32),
+            "timestep": t[:, 0].copy(),
+        }
+
+    def subset(self, episodes: np.ndarray) -> "WindowDataset":
+        """A dataset over the given episodes only (arrays are copied, the rest shared)."""
+        ep = np.asarray(episodes, np.int64)
+        arrays = {k: (v[ep] if isinstance(v, np.ndarray) else v) for k, v in self._arrays.items()}
+        return WindowDataset(None, self.horizon, self.history, self.pad_end, _arrays=arrays)
+
+    def split(self, held_out_frac: float = 0.1, seed: int = 0) -> tuple["WindowDataset", "WindowDataset"]:
+        """(train, held-out) by whole episodes, the fraction taken within each partner (seeded)."""
+        if not 0 <= held_out_frac < 1:
+            raise ValueError(f"held_out_frac must be in [0, 1), got {held_out_frac}")
+        rng = np.random.default_rng(seed)
+        held = []
+        for pid in np.unique(self.partner_ids):
+            eps = np.flatnonzero(self.partner_ids == pid)
+            n = int(round(held_out_frac * eps.size))
+            if held_out_frac > 0 and eps.size > 1:
+                n = min(max(n, 1), eps.size - 1)
+            held.extend(rng.permutation(eps)[:n])
+        held_mask = np.zeros(self.num_episodes, bool)
+        held_mask[held] = True
+        return self.subset(np.flatnonzero(~held_mask)), self.subset(np.flatnonzero(held_mask))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

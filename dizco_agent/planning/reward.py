@@ -1,0 +1,143 @@
+"""The deterministic reward R(s, s') on pairs of (possibly imagined) lossless states.
+
+Why: the planner scores trajectories imagined by the world model (Algorithm 1, line 9), which
+exist only as planes: no engine state, no reward signal. Overcooked's team reward is the order
+value of every soup delivered, and a delivery is visible in two consecutive frames:
+
+- in ``s`` a player holds a finished soup (``soup_done`` with ``onions_in_soup`` /
+  ``tomatoes_in_soup`` at the player's own cell: players stand on floor, and an object on a
+  player's cell is in that player's hands) and faces a serving cell;
+- in ``s'`` the same player stands on the same cell with empty hands (no object plane lit there).
+
+Under the real rules that is exactly a delivery: facing a serving window, a held soup can only
+leave the hands by being served (putting down needs a counter). The value is the layout's order
+value of the soup's contents (20 for any 3-onion soup in the shipped layouts, 0 for a soup that
+matches no order), so R(s_t, s_{t+1}) equals the engine's team reward on real transitions. Both
+players are checked, so two deliveries in one step count twice.
+
+Noisy planes are read as ``decode`` reads them: player cells and facings by argmax, binary
+planes by a 0.5 threshold, counts by rounding (clamped to 0..3).
+
+Optional shaping (``RewardConfig.shaping_weight``, default 0, so R is the plain team reward):
+``weight * (potting * ingredients added to pots + soup_pickup * soups taken out of pots)``,
+read per pot cell from the count planes. It is approximate by design (a soup picked up and an
+ingredient potted into the same pot in one step count as nothing) and is meant only to break
+ties between plans that deliver nothing within the horizon.
+
+Shapes: frames are dynamic planes (..., 20, W, H) in DYNAMIC_CHANNELS order (what the world
+model generates); ``trajectory_return`` takes s0 as (B, W, H, 26) full or (B, 20, W, H) dynamic
+planes and futures (B, H, 20, W, H). Torch tensors are accepted and moved to numpy.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dizco_envs.overcooked.constants import MAX_INGREDIENTS, PLACEMENT_IN_POT_REW, SOUP_PICKUP_REWARD, Terrain
+from dizco_envs.overcooked.layouts import Layout, load_layout
+from dizco_envs.overcooked.lossless import CHANNELS, NUM_CHANNELS
+
+from ..config import DYNAMIC_CHANNELS
+from ..dataset import dynamic_planes
+
+_D = {name: DYNAMIC_CHANNELS.index(i) for i, name in enumerate(CHANNELS) if i in DYNAMIC_CHANNELS}
+_LOC = (_D["player_i_loc"], _D["player_j_loc"])
+_ORIENT = (_D["player_i_orientation_0"], _D["player_j_orientation_0"])   # first of 4 planes each
+_IDLE = (_D["onions_in_pot"], _D["tomatoes_in_pot"])
+_SOUP = (_D["onions_in_soup"], _D["tomatoes_in_soup"])
+_DONE = _D["soup_done"]
+_HELD_BINARY = (_D["soup_done"], _D["dishes"], _D["onions"], _D["tomatoes"])
+THRESHOLD = 0.5
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    shaping_weight: float = 0.0           # 0: R is exactly the team (delivery) reward
+    potting: float = float(PLACEMENT_IN_POT_REW)
+    soup_pickup: float = float(SOUP_PICKUP_REWARD)
+
+
+def _numpy(x) -> np.ndarray:
+    if hasattr(x, "detach"):
+        x = x.detach().float().cpu().numpy()
+    return np.asarray(x, np.float32)
+
+
+def _count(x: np.ndarray) -> np.ndarray:
+    return np.clip(np.rint(x), 0, MAX_INGREDIENTS).astype(np.int64)
+
+
+class PlaneReward:
+    """R(s, s') for one layout, vectorized over any leading batch dimensions."""
+
+    def __init__(self, layout: str | Layout, cfg: RewardConfig = RewardConfig()):
+        self.layout = load_layout(layout) if isinstance(layout, str) else layout
+        self.cfg = cfg
+        lay = self.layout
+        self._serving_ahead = lay.terrain[lay.facing_cell] == Terrain.SERVING   # (N, 4)
+        self._floor = lay.terrain == Terrain.FLOOR
+        self._pots = lay.pot_cells
+
+    def _flat(self, x) -> tuple[np.ndarray, tuple[int, ...]]:
+        x = _numpy(x)
+        want = (len(DYNAMIC_CHANNELS), self.layout.width, self.layout.height)
+        if x.shape[-3:] != want:
+            raise ValueError(f"frames must end with {want} (dynamic planes), got {x.shape}")
+        lead = x.shape[:-3]
+        return x.reshape(-1, want[0], self.layout.num_cells), lead
+
+    def deliveries(self, prev, nxt) -> np.ndarray:
+        """(..., 2) value delivered by each seat (ego, partner) between ``prev`` and ``nxt``."""
+        s, lead = self._flat(prev)
+        s2, lead2 = self._flat(nxt)
+        if lead != lead2:
+            raise ValueError(f"prev and next frames differ in batch shape: {lead} vs {lead2}")
+        m = np.arange(s.shape[0])
+        out = np.zeros((s.shape[0], 2), np.float32)
+        for k in range(2):
+            pos = s[:, _LOC[k]].argmax(axis=1)
+            facing = s[m[:, None], _ORIENT[k] + np.arange(4), pos[:, None]].argmax(axis=1)
+            onions, tomatoes = _count(s[m, _SOUP[0], pos]), _count(s[m, _SOUP[1], pos])
+            holds_soup = (s[m, _DONE, pos] > THRESHOLD) & (onions + tomatoes > 0) & self._floor[pos]
+            pos2 = s2[:, _LOC[k]].argmax(axis=1)
+            lit = (s2[m[:, None], np.array(_HELD_BINARY), pos2[:, None]] > THRESHOLD).any(axis=1)
+            counts = sum(_count(s2[m, c, pos2]) for c in _IDLE + _SOUP)
+            empty = ~lit & (counts == 0) & (pos2 == pos)
+            done = holds_soup & self._serving_ahead[pos, facing] & empty
+            value = self.layout.order_value[onions, np.minimum(tomatoes, MAX_INGREDIENTS - onions)]
+            out[:, k] = np.where(done, value, 0)
+        return out.reshape(lead + (2,))
+
+    def shaping(self, prev, nxt) -> np.ndarray:
+        """(...,) unweighted shaping: potting reward per ingredient potted + pickup reward per soup."""
+        s, lead = self._flat(prev)
+        s2, _ = self._flat(nxt)
+        pots = self._pots
+
+        def in_pot(x):
+            return sum(_count(x[:, c][:, pots]) for c in _IDLE + _SOUP)
+
+        potted = np.maximum(in_pot(s2) - in_pot(s), 0).sum(axis=1)
+        picked = ((s[:, _DONE][:, pots] > THRESHOLD) & (in_pot(s2) == 0)).sum(axis=1)
+        return (self.cfg.potting * potted + self.cfg.soup_pickup * picked).astype(np.float32).reshape(lead)
+
+    def __call__(self, prev, nxt) -> np.ndarray:
+        """(...,) R(prev, nxt): team delivery reward, plus the weighted shaping when enabled."""
+        r = self.deliveries(prev, nxt).sum(axis=-1)
+        if self.cfg.shaping_weight:
+            r = r + self.cfg.shaping_weight * self.shaping(prev, nxt)
+        return r
+
+    def trajectory_return(self, s0, futures) -> np.ndarray:
+        """(B,) sum over k of R(tau_k, tau_{k+1}) with tau_0 = s0 and tau_1..H = futures.
+
+        ``s0`` (B, W, H, 26) full planes or (B, 20, W, H) dynamic; ``futures`` (B, H, 20, W, H).
+        """
+        s0, fut = _numpy(s0), _numpy(futures)
+        if s0.shape[-3:] == (self.layout.width, self.layout.height, NUM_CHANNELS):
+            s0 = dynamic_planes(s0)
+        if fut.ndim != 5 or s0.shape != fut.shape[:1] + fut.shape[2:]:
+            raise ValueError(f"s0 {s0.shape} and futures {fut.shape} do not fit (B, H, 20, W, H)")
+        frames = np.concatenate([s0[:, None], fut], axis=1)
+        return self(frames[:, :-1], frames[:, 1:]).sum(axis=1)
