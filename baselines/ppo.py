@@ -20,6 +20,7 @@ import csv
 import json
 import os
 import shlex
+import shutil
 import sys
 import time
 from dataclasses import asdict, dataclass, field, fields
@@ -219,7 +220,11 @@ def train(cfg: PPOConfig) -> Path:
         model.learn(remaining, callback=callback, reset_num_timesteps=False)
     callback.save()
     if (run_dir / "progress.csv").exists():
-        plot_curve(run_dir / "progress.csv", run_dir / "learning_curve.png", cfg.name)
+        # The learning curve ships beside the checkpoint: runs/ is scratch space, not shipped.
+        curves = CHECKPOINTS / cfg.layout / "curves"
+        curves.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(run_dir / "progress.csv", curves / f"{cfg.name}.csv")
+        plot_curve(run_dir / "progress.csv", curves / f"{cfg.name}.png", cfg.name)
     return export_actor(model, cfg, "final", {"timesteps": model.num_timesteps,
                                               "mean_return": callback.mean_return()})
 
