@@ -51,9 +51,14 @@ def data_dir(layout: str) -> Path:
     return RUNS / layout / "gamma"
 
 
+def _held_out() -> tuple[str, ...]:
+    from .registry import HELD_OUT
+    return HELD_OUT
+
+
 def human_like_names(names: list[str] | tuple[str, ...]) -> list[str]:
-    """Partners meant to behave like people (BC on human games, hand-written styles)."""
-    return [n for n in names if n == "bc_train" or n.startswith("scripted_")]
+    """Training partners meant to behave like people (BC on human games, hand-written styles)."""
+    return [n for n in names if (n == "bc_train" or n.startswith("scripted_")) and n not in _held_out()]
 
 
 @dataclass(frozen=True, eq=False)
@@ -127,10 +132,8 @@ class DataConfig:
 
 
 def population_names(layout: str) -> list[str]:
-    from .registry import HELD_OUT, available, training_population_names
-    names = training_population_names(available(layout))
-    assert not set(names) & set(HELD_OUT), "the human proxy is held out of GAMMA's data"
-    return names
+    from .registry import available, training_population_names
+    return training_population_names(available(layout))
 
 
 def pairings(names: list[str], cross_partners: int, seed: int) -> list[tuple[str, str]]:
@@ -179,6 +182,8 @@ def collect_population(cfg: DataConfig, progress: bool = True) -> Chunks:
     names = list(cfg.names) or population_names(cfg.layout)
     if not names:
         raise ValueError(f"no training partners are shipped for {cfg.layout!r}; train them first")
+    if set(names) & set(_held_out()):   # evaluation-only partners never feed a training set
+        raise ValueError(f"held-out partners {sorted(set(names) & set(_held_out()))} cannot be GAMMA data")
     index = {n: i for i, n in enumerate(names)}
     pairs = pairings(names, cfg.cross_partners, cfg.seed)
     parts: list[tuple[np.ndarray, ...]] = []

@@ -43,6 +43,9 @@ class WorldModelConfig:
     base_channels: int = 128
     channel_mults: tuple[int, ...] = (1, 2)
     frame_embed: int = 128             # each (C_dyn, W, H) frame is embedded to this width
+    blocks_per_level: int = 1          # FiLM residual blocks per U-Net level (CPU latency budget)
+    cond_dim: int = 256                # width of the FiLM vector: noise + state + partner embeddings
+    action_embed: int = 16             # per-step ego action embedding, extra input channels
     cond_dropout: float = 0.1          # classifier-free guidance dropout of each condition
     sigma_data: float = 0.5            # EDM preconditioning
     lr: float = 1e-4
@@ -60,6 +63,9 @@ class ProposerConfig:
     history: int = 4                   # N past states besides the current one
     base_channels: int = 64
     channel_mults: tuple[int, ...] = (1, 2, 4)
+    blocks_per_level: int = 1          # FiLM residual blocks per U-Net level (CPU latency budget)
+    cond_dim: int = 128                # width of the FiLM vector: noise + history + reward-to-go
+    state_embed: int = 64              # per-state embedding of the history (N + 1 states, concatenated)
     cond_dropout: float = 0.1
     rtg_scale: float = 100.0           # reward-to-go is divided by this before embedding
     sigma_data: float = 0.5
@@ -75,6 +81,7 @@ class SamplerConfig:
     sigma_min: float = 0.002
     sigma_max: float = 80.0
     rho: float = 7.0
+    solver: str = "euler"              # "euler" (1 denoiser call per step) or "heun" (2, last step 1)
 
 
 @dataclass(frozen=True)

@@ -41,6 +41,17 @@ class FourierFeatures(nn.Module):
         return torch.cat([angles.cos(), angles.sin()], dim=-1)
 
 
+class NoiseEmbedding(nn.Module):
+    """EDM c_noise (B,) -> (B, dim): Fourier features then a 2-layer MLP (as in DIAMOND / EDM)."""
+
+    def __init__(self, dim: int):
+        super().__init__()
+        self.net = nn.Sequential(FourierFeatures(dim), nn.Linear(dim, dim), nn.SiLU(), nn.Linear(dim, dim))
+
+    def forward(self, c_noise: Tensor) -> Tensor:
+        return self.net(c_noise)
+
+
 class Normalizer(nn.Module):
     """Per-channel affine map of the 26 lossless channels to [-1, 1], fitted on training data.
 
@@ -192,6 +203,7 @@ class TemporalUNet(nn.Module):
     def forward(self, x: Tensor, cond: Tensor) -> Tensor:
         if x.shape[-1] % (2 ** (self.levels - 1)):
             raise ValueError(f"sequence length {x.shape[-1]} is not divisible by 2**{self.levels - 1}")
+        cond = torch.nn.functional.silu(cond)   # once here rather than in every FiLM layer
         h = self.in_conv(x)
         skips = []
         for blocks, down in zip(self.down, self.downsample):

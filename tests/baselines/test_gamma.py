@@ -46,6 +46,9 @@ def test_collected_chunks_have_the_documented_shapes():
     assert chunks.actions.shape == (32, 50) and ((chunks.actions >= 0) & (chunks.actions < 6)).all()
     assert chunks.obs[..., 0].reshape(32 * 50, -1).sum(1).tolist() == [1] * 1600   # one ego per view
     assert set(chunks.summary()["chunks_per_source"]) == {"scripted_onion_first", "bc_train"}
+    with pytest.raises(ValueError, match="held-out partners"):
+        gd.collect_population(gd.DataConfig(names=("bc_train", "human_proxy")), progress=False)
+    assert "human_proxy" not in gd.population_names("counter_circuit")
     o, a = gd.cut(np.zeros((130, 2)), np.zeros(130), 50)
     assert o.shape == (2, 50, 2) and a.shape == (2, 50)   # the short tail is dropped
 

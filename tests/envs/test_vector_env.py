@@ -88,3 +88,15 @@ def test_sb3_ppo_trains_on_adapter():
     model.learn(256)
     action, _ = model.predict(env.reset(), deterministic=True)
     assert action.shape == (4,)
+
+
+def test_supersuit_conversion_trains_with_sb3():
+    """The PettingZoo env also works through SuperSuit's standard PettingZoo -> SB3 route."""
+    import supersuit as ss
+    from stable_baselines3 import PPO
+    env = ss.pettingzoo_env_to_vec_env_v1(overcooked_v0.parallel_env(horizon=40))
+    env = ss.concat_vec_envs_v1(env, 2, num_cpus=0, base_class="stable_baselines3")
+    # (no seed=: SuperSuit's ConcatVecEnv has no seed() for SB3 to call)
+    model = PPO("MlpPolicy", env, n_steps=20, batch_size=40, n_epochs=1, device="cpu")
+    model.learn(160)
+    assert env.num_envs == 4
