@@ -353,7 +353,8 @@ def train(cfg: GammaVAEConfig, progress: bool = True) -> Path:
                                      "torch_rng": torch.get_rng_state(), "np_rng": rng.bit_generator.state})
     bar.close()
     model.eval()
-    gd.plot_losses(history, run_dir / f"{cfg.name}_loss.png", f"{cfg.layout}/{cfg.name}")
+    gd.plot_losses(history, (run_dir / f"{cfg.name}_loss.png", CHECKPOINTS / cfg.layout / "curves" / f"{cfg.name}.png"),
+                   f"{cfg.layout}/{cfg.name}")   # the second copy ships beside the checkpoint
     bank = posteriors(model, gd.concat([sets["hum_train"], sets["hum_val"]])) if cfg.ha else None
     stats = {"steps": step, "train_seconds": round(time.time() - t0, 1), "first": history[0] if history else {},
              "last": history[-1] if history else {}, "val_population": evaluate(model, sets["pop_val"], cfg.seed)}

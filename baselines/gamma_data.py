@@ -321,7 +321,8 @@ def save_state(path: Path, state: dict[str, Any]) -> None:
     os.replace(tmp, path)
 
 
-def plot_losses(history: list[dict], png: Path, title: str) -> None:
+def plot_losses(history: list[dict], pngs: tuple[Path, ...], title: str) -> None:
+    """The loss curve (train CE, val CE with posterior / prior z, KL), written to each of ``pngs``."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -343,5 +344,7 @@ def plot_losses(history: list[dict], png: Path, title: str) -> None:
     ax.legend(fontsize=7)
     ax.set_title(title)
     fig.tight_layout()
-    fig.savefig(png, dpi=100)
+    for png in pngs:
+        Path(png).parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(png, dpi=100)
     plt.close(fig)

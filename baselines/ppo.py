@@ -226,7 +226,16 @@ def train(cfg: PPOConfig) -> Path:
         shutil.copyfile(run_dir / "progress.csv", curves / f"{cfg.name}.csv")
         plot_curve(run_dir / "progress.csv", curves / f"{cfg.name}.png", cfg.name)
     return export_actor(model, cfg, "final", {"timesteps": model.num_timesteps,
-                                              "mean_return": callback.mean_return()})
+                                              "mean_return": callback.mean_return(),
+                                              "wall_s": wall_seconds(run_dir / "progress.csv")})
+
+
+def wall_seconds(csv_path: Path) -> float | None:
+    """Training wall time from the progress log (first to last rollout; pauses between resumes count)."""
+    if not csv_path.exists():
+        return None
+    rows = list(csv.DictReader(csv_path.open()))
+    return round(float(rows[-1]["wall_s"]) - float(rows[0]["wall_s"]), 1) if len(rows) > 1 else 0.0
 
 
 def plot_curve(csv_path: Path, png: Path, title: str) -> None:

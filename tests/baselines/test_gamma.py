@@ -170,6 +170,7 @@ def test_train_resume_and_ha_end_to_end(tmp_dirs, capsys):
     assert meta["stats"]["steps"] == 6 and meta["z_prior"].startswith("standard normal")
     assert meta["command"].startswith("python -m baselines.gamma train --layout counter_circuit")
     assert (gd.data_dir("counter_circuit") / "gamma_vae_loss.png").exists()
+    assert (gamma.CHECKPOINTS / "counter_circuit" / "curves" / "gamma_vae.png").exists()
     with pytest.raises(ValueError, match="other settings"):
         gamma.train(gamma.GammaVAEConfig(**{**cfg.__dict__, "beta": 0.1}), progress=False)
     ha = gamma.train(gamma.GammaVAEConfig(**{**cfg.__dict__, "ha": True}), progress=False)

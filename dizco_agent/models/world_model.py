@@ -1,0 +1,183 @@
+"""G(s_{t+1..t+H} | s_t, a_ego, partner id): the partner-conditioned diffusion world model.
+
+A future is H = 32 frames of the 20 dynamic lossless channels (the 6 static map channels are
+fixed per layout and copied in by ``decode_planes``). Each frame is flattened (20 x W x Hg =
+800 numbers on Counter Circuit, 600 on Multi-Strategy) and linearly embedded; a FiLM
+temporal U-Net denoises the sequence of frame embeddings and a pointwise head maps back to
+800 per frame. The per-step ego action embedding is concatenated to the frame embedding (the
+action at step k is aligned with the frame it produces, s_{t+k+1}); the current state and the
+partner identity enter through the FiLM vector together with the noise level.
+
+Classifier-free guidance (paper eq. 2-3): the action plan (as a whole) and the partner id are
+each dropped with ``cond_dropout`` during training - a dropped plan is the learned null action
+id 6 at every step, a dropped partner the id ``num_partners`` - so ``sample`` can compose
+guidance over [actions, partner] with all variants in one batched forward.
+
+Shape glossary (B = batch, e.g. I x J imagined futures; H = horizon; C_dyn = 20; W x Hg grid):
+
+- state     (B, W, Hg, 26)           current lossless planes, ego first, raw integers
+- future    (B, H, C_dyn, W, Hg)     raw dynamic planes of s_{t+1..t+H} (the dataset's layout)
+- x         (B, H, C_dyn, W, Hg)     normalised future, the diffusion sample space (~[-1, 1])
+- actions   (B, H) int in 0..5       ego plan; 6 (``NULL_ACTION``) = dropped
+- partner   (B,) int                 in [0, num_partners); num_partners = dropped
+- decoded   (B, H, W, Hg, 26)        integer-valued planes with the static channels inserted
+"""
+from __future__ import annotations
+
+from typing import Mapping
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from dizco_agent.config import DYNAMIC_CHANNELS, SamplerConfig, WorldModelConfig
+from dizco_envs.overcooked.constants import NUM_ACTIONS
+from dizco_envs.overcooked.layouts import load_layout
+from dizco_envs.overcooked.lossless import NUM_CHANNELS, base_planes
+
+from .diffusion import EDM, Condition, drop_ids, guided, sample
+from .nets import NoiseEmbedding, Normalizer, StateEncoder, TemporalUNet
+
+NULL_ACTION = NUM_ACTIONS      # the learned "no plan given" action id
+GUIDED_CONDITIONS = ("actions", "partner")
+
+
+def _tensor(a, dtype: torch.dtype, device: torch.device) -> Tensor:
+    if isinstance(a, np.ndarray):
+        a = torch.from_numpy(a)
+    return torch.as_tensor(a, dtype=dtype, device=device)
+
+
+class WorldModel(nn.Module):
+    """Denoiser D(x; sigma | state, actions, partner) over futures, with its sampler and decoder."""
+
+    def __init__(self, cfg: WorldModelConfig):
+        super().__init__()
+        self.cfg = cfg
+        layout = load_layout(cfg.layout)
+        self.width, self.height = layout.width, layout.height
+        self.dynamic = list(DYNAMIC_CHANNELS)
+        self.frame_shape = (len(self.dynamic), self.width, self.height)
+        frame_dim = len(self.dynamic) * self.width * self.height
+        self.edm = EDM(cfg.sigma_data)
+        self.normalizer = Normalizer(NUM_CHANNELS)
+        # The layout's static planes (W, Hg, 26): derived from the layout, so not saved.
+        static = torch.from_numpy(base_planes(layout).reshape(self.width, self.height, NUM_CHANNELS).copy())
+        self.register_buffer("static_planes", static, persistent=False)
+
+        self.frame_in = nn.Linear(frame_dim, cfg.frame_embed)
+        self.action_embed = nn.Embedding(NUM_ACTIONS + 1, cfg.action_embed)
+        self.partner_embed = nn.Embedding(cfg.num_partners + 1, cfg.cond_dim)
+        self.state_encoder = StateEncoder(self.width, self.height, cfg.cond_dim)
+        self.noise_embed = NoiseEmbedding(cfg.cond_dim)
+        self.unet = TemporalUNet(cfg.frame_embed + cfg.action_embed, frame_dim, cfg.cond_dim,
+                                 cfg.base_channels, tuple(cfg.channel_mults), cfg.blocks_per_level)
+
+    @property
+    def device(self) -> torch.device:
+        return self.normalizer.lo.device
+
+    # ------------------------------------------------------------ data normalisation
+
+    @torch.no_grad()
+    def fit_normalizer(self, batch: Mapping[str, Tensor]) -> None:
+        """Fit the per-channel ranges on a (large) batch of training windows (state + future)."""
+        state = batch["state"].float()
+        future = batch["future"].float().permute(0, 1, 3, 4, 2)           # (B, H, W, Hg, C_dyn)
+        planes = self.static_planes.to(future.device).expand(*future.shape[:-1], NUM_CHANNELS).clone()
+        planes[..., self.dynamic] = future
+        self.normalizer.fit(torch.cat([state.reshape(-1, NUM_CHANNELS), planes.reshape(-1, NUM_CHANNELS)]))
+
+    def normalize_future(self, future: Tensor) -> Tensor:
+        return self.normalizer.normalize(future, self.dynamic, channel_dim=2)
+
+    def decode_planes(self, x: Tensor) -> Tensor:
+        """x (B, H, C_dyn, W, Hg) normalised -> (B, H, W, Hg, 26) rounded, clamped, static inserted."""
+        planes = self.normalizer.denormalize(x.float(), self.dynamic, channel_dim=2).round()
+        lo = self.normalizer.lo[self.dynamic].view(-1, 1, 1)
+        hi = self.normalizer.hi[self.dynamic].view(-1, 1, 1)
+        planes = torch.maximum(torch.minimum(planes, hi), lo).permute(0, 1, 3, 4, 2)
+        out = self.static_planes.expand(*planes.shape[:-1], NUM_CHANNELS).clone()
+        out[..., self.dynamic] = planes
+        return out
+
+    # ------------------------------------------------------------ the denoiser
+
+    def condition(self, state: Tensor, actions: Tensor | None, partner: Tensor | None,
+                  state_embedding: Tensor | None = None) -> Condition:
+        """Embed the conditions once per sample call; None means dropped (the CFG null)."""
+        b = state.shape[0]
+        dev = self.device
+        if state_embedding is None:
+            state_embedding = self.state_encoder(self.normalizer.normalize(_tensor(state, torch.float32, dev)))
+        if actions is None:
+            actions = torch.full((b, self.cfg.horizon), NULL_ACTION, dtype=torch.long, device=dev)
+        if partner is None:
+            partner = torch.full((b,), self.cfg.num_partners, dtype=torch.long, device=dev)
+        actions, partner = _tensor(actions, torch.long, dev), _tensor(partner, torch.long, dev)
+        if actions.shape != (b, self.cfg.horizon):
+            raise ValueError(f"actions must be (B, {self.cfg.horizon}) = {(b, self.cfg.horizon)}, got {tuple(actions.shape)}")
+        if partner.min() < 0 or partner.max() > self.cfg.num_partners:
+            raise ValueError(f"partner ids must lie in [0, {self.cfg.num_partners}] ({self.cfg.num_partners} = dropped)")
+        return Condition({"ctx": state_embedding + self.partner_embed(partner), "act": self.action_embed(actions)})
+
+    def net(self, x_in: Tensor, c_noise: Tensor, cond: Condition) -> Tensor:
+        """The raw EDM network F: (B, H, C_dyn, W, Hg) -> same shape."""
+        b, h = x_in.shape[:2]
+        tokens = torch.cat([self.frame_in(x_in.reshape(b, h, -1)), cond["act"]], dim=-1)
+        emb = self.noise_embed(c_noise) + cond["ctx"]
+        out = self.unet(tokens.transpose(1, 2), emb)                       # (B, frame_dim, H)
+        return out.transpose(1, 2).reshape(b, h, *self.frame_shape)
+
+    def denoise(self, x: Tensor, sigma: Tensor, cond: Condition) -> Tensor:
+        return self.edm.denoise(self.net, x, sigma, cond)
+
+    def loss(self, batch: Mapping[str, Tensor]) -> Tensor:
+        """EDM loss on a batch of windows; each condition dropped independently (whole plan / id)."""
+        dev = self.device
+        actions = drop_ids(batch["ego_actions"].to(dev).long(), self.cfg.cond_dropout, NULL_ACTION)
+        partner = drop_ids(batch["partner_id"].to(dev).long(), self.cfg.cond_dropout, self.cfg.num_partners)
+        cond = self.condition(batch["state"].to(dev), actions, partner)
+        return self.edm.loss(self.net, self.normalize_future(batch["future"].to(dev)), cond)
+
+    # ------------------------------------------------------------ sampling
+
+    @torch.no_grad()
+    def sample(self, state, actions=None, partner=None, sampler_cfg: SamplerConfig = SamplerConfig(),
+               guidance: Mapping[str, float] | None = None, generator: torch.Generator | None = None) -> Tensor:
+        """Normalised futures x (B, H, C_dyn, W, Hg) for a batch (all I x J futures in one call).
+
+        ``guidance`` None: plain conditional sampling on what is given (one forward per step).
+        ``guidance`` {"actions": w_a, "partner": w_p} (any subset): composed CFG, eq. 3, over the
+        named conditions - the unconditional variant drops all named ones, variant k keeps only
+        condition k; conditions not named stay as given in every variant. Use ``decode_planes``
+        on the result to get integer planes.
+        """
+        dev = self.device
+        state = _tensor(state, torch.float32, dev)
+        given = {"actions": actions, "partner": partner}
+        names = list(guidance or {})
+        unknown = set(names) - set(GUIDED_CONDITIONS)
+        if unknown:
+            raise ValueError(f"unknown guidance conditions {sorted(unknown)}; use {GUIDED_CONDITIONS}")
+        if any(given[n] is None for n in names):
+            raise ValueError(f"guidance over {names} needs those conditions given")
+        s_emb = self.state_encoder(self.normalizer.normalize(state))
+
+        def variant(on: str | None) -> Condition:
+            kept = {n: (given[n] if (n not in names or n == on) else None) for n in GUIDED_CONDITIONS}
+            return self.condition(state, kept["actions"], kept["partner"], state_embedding=s_emb)
+
+        conds = [variant(None)] + [variant(n) for n in names]
+        weights = [float(guidance[n]) for n in names] if guidance else []
+        shape = (state.shape[0], self.cfg.horizon, *self.frame_shape)
+        return sample(lambda x, s: guided(self.denoise, x, s, conds, weights), shape, sampler_cfg, generator, dev)
+
+    @torch.no_grad()
+    def probe_sample(self) -> Tensor:
+        """A fixed small sample (seeded) used to check that a weight round trip keeps outputs close."""
+        g = torch.Generator(device=self.device).manual_seed(0)
+        state = self.static_planes.expand(2, *self.static_planes.shape)
+        actions = torch.arange(2 * self.cfg.horizon, device=self.device).view(2, -1) % NUM_ACTIONS
+        return self.sample(state, actions, torch.tensor([0, self.cfg.num_partners], device=self.device),
+                           SamplerConfig(steps=3), {"actions": 1.0, "partner": 1.0}, g)
