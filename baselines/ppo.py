@@ -185,7 +185,10 @@ def make_env(cfg: PPOConfig):
             members = pool_members(cfg.entropy_pool, cfg.layout, exclude=cfg.name)
             return PopulationEntropyBonus(env, members, cfg.entropy_alpha)
         return env
-    if cfg.prioritized_beta > 0:
+    if cfg.partners in ("gamma_vae", "gamma_vae_ha"):   # GAMMA: partners sampled from the generative model
+        from .gamma import load_gamma_partner
+        partner = load_gamma_partner(cfg.partners, cfg.layout, cfg.num_kitchens, seed=cfg.seed)
+    elif cfg.prioritized_beta > 0:
         from .mep import PrioritizedPartner
         partner = PrioritizedPartner(pool_members(cfg.partners, cfg.layout), cfg.num_kitchens, seed=cfg.seed,
                                      beta=cfg.prioritized_beta)

@@ -76,6 +76,9 @@ def load(name: str, layout: str = "counter_circuit", agent: str = "player_0", se
     if name.startswith("scripted_") and name in _scripted_names():
         from .scripted import scripted_policy
         return scripted_policy(name[len("scripted_"):], layout, seed=seed)
+    if name.startswith("gamma_vae"):   # GAMMA's generative partner model: its own checkpoint format
+        from .gamma import load_gamma_policy
+        return load_gamma_policy(name, layout, seed=seed)
     actor, meta = load_actor(CHECKPOINTS / layout / name, layout=layout)
     if meta.kind not in LOADERS:
         raise CheckpointError(f"checkpoint {name!r} has unknown kind {meta.kind!r}; known: {', '.join(LOADERS)}")

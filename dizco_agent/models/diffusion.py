@@ -81,7 +81,7 @@ class EDM:
         """D(x; sigma) from the raw net ``net(c_in x, c_noise, cond)``; sigma is (B,)."""
         c_skip, c_out, c_in, c_noise = self.scalings(sigma)
         c_skip, c_out, c_in = (_expand(s, x) for s in (c_skip, c_out, c_in))
-        return c_skip * x + c_out * net(c_in * x, c_noise, cond).float()
+        return torch.addcmul(c_skip * x, c_out, net(c_in * x, c_noise, cond).float())
 
     def sample_sigma(self, batch: int, device: torch.device | str = "cpu") -> Tensor:
         return (torch.randn(batch, device=device) * self.p_std + self.p_mean).exp()
@@ -121,11 +121,9 @@ def guided(denoise_fn: DenoiseFn, x: Tensor, sigma: Tensor, conds: Sequence[Cond
         return denoise_fn(x, sigma, conds[1])
     n = len(conds)
     out = denoise_fn(x.repeat(n, *([1] * (x.dim() - 1))), sigma.repeat(n), Condition.cat(conds))
-    parts = out.chunk(n, dim=0)
-    result = parts[0].clone()
-    for w, part in zip(weights, parts[1:]):
-        result += w * (part - parts[0])
-    return result
+    # D_u + sum_k w_k (D_k - D_u) = (1 - sum w) D_u + sum_k w_k D_k: one weighted sum over variants.
+    coeffs = torch.tensor([1 - sum(weights), *weights], dtype=out.dtype, device=out.device)
+    return torch.tensordot(coeffs, out.reshape(n, -1), dims=1).view_as(x)
 
 
 # ---------------------------------------------------------------- condition dropout (training)
@@ -178,9 +176,12 @@ def sample(denoise: Callable[[Tensor, Tensor], Tensor], shape: tuple[int, ...], 
     x = torch.randn(shape, generator=generator, device=device) * sigmas[0]
     batch = shape[0]
     for s, s_next in zip(sigmas[:-1], sigmas[1:]):
-        d = (x - denoise(x, s.expand(batch))) / s
-        x_next = x + (s_next - s) * d
+        denoised = denoise(x, s.expand(batch))
+        # Euler on the probability-flow ODE dx/dsigma = (x - D) / sigma, written as one lerp:
+        # x + (s_next - s) (x - D) / s = D + (s_next / s) (x - D).
+        x_next = torch.lerp(denoised, x, s_next / s)
         if solver == "heun" and s_next > 0:
+            d = (x - denoised) / s
             d2 = (x_next - denoise(x_next, s_next.expand(batch))) / s_next
             x_next = x + (s_next - s) * (d + d2) / 2
         x = x_next

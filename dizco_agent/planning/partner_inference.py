@@ -12,13 +12,13 @@ log-likelihoods divided by ``temperature`` (uniform prior).
 Action probabilities per partner kind:
 
 - neural (PPO, BC): the network's softmax (``probs``; BC's unstuck rule is ignored);
-- scripted: a deterministic *intent* copy of the style (random actions and idle spells turned
-  off) predicts the action; its own noise is put back analytically:
-  ``p = (1 - r - i - eps) [a = intent] + i [a = STAY] + (r + eps) / 6`` with r the style's random
-  action rate and i its stationary idle fraction ``qL / (qL + 1 - q)`` (q the chance per step of
-  starting a spell, L its mean length). The intent copy is fed every real state in order, so its
-  memory (collisions, waiting, detours) follows the real game;
-- anything else: an epsilon-smoothed indicator of ``act_batch``.
+- scripted and other row-stateful policies: a small particle filter. ``particles`` copies of the
+  policy run as rows of one batch (one decode per step), each with its own memory and random
+  draws, so the share of particles choosing an action estimates its probability, idle spells,
+  random actions, waiting and stepping aside included. After each real step the particles
+  whose action explains it survive and the others take over a survivor's memory (for
+  policies with per-row memory arrays), so the hidden state (idle timers, detours, collision
+  notes) follows the real game instead of drifting away from it.
 
 Every probability is mixed with ``epsilon`` of uniform so no action is impossible. When the
 partner's action is not given, it is recovered from two consecutive real states by trying the
@@ -29,19 +29,17 @@ episode restart) is skipped.
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
 
-from dizco_envs.overcooked.constants import DEFAULT_HORIZON, NUM_ACTIONS, Action
+from dizco_envs.overcooked.constants import DEFAULT_HORIZON, NUM_ACTIONS
 from dizco_envs.overcooked.layouts import load_layout
 from dizco_envs.overcooked.observations import ObsType, encode
 from dizco_envs.overcooked.state import EngineState
 
 from .inverse_dynamics import InverseDynamics
-
-STAY = int(Action.STAY)
 
 
 @dataclass(frozen=True)
@@ -49,46 +47,55 @@ class InferenceConfig:
     window: int = 32           # K: real steps of evidence kept
     temperature: float = 1.0   # > 1 flattens the posterior (several partners stay plausible)
     epsilon: float = 0.05      # uniform mixture of every action distribution
+    particles: int = 8         # rows per stateful (scripted) partner model
     top_k: int = 3             # partners returned by ``mix``
     horizon: int = DEFAULT_HORIZON   # sets the urgency plane of the partners' observations
     seed: int = 0
 
 
 class _ActionModel:
-    """One training partner's action distribution, one real kitchen at a time (stateful)."""
+    """One training partner's action distribution in one real kitchen, step after step."""
 
-    def __init__(self, policy, epsilon: float, layout: str, seed: int):
+    def __init__(self, policy, cfg: InferenceConfig, seed: int):
         from baselines.neural import NeuralPolicy
-        from baselines.scripted import ScriptedPolicy
-        self.obs_type = policy.obs_type
-        self.eps = epsilon
-        self._noise, self._idle = 0.0, 0.0
-        if isinstance(policy, NeuralPolicy):
-            self.kind, self.policy = "neural", policy
-        elif isinstance(policy, ScriptedPolicy):
-            st = policy.style
-            self._noise = st.random_action_prob
-            q, length = st.idle_start_prob, float(np.mean(st.idle_steps))
-            self._idle = q * length / (q * length + 1 - q) if q else 0.0
-            intent = replace(st, random_action_prob=0.0, idle_start_prob=0.0)
-            self.kind, self.policy = "scripted", ScriptedPolicy(intent, layout, seed=seed)
-        else:
-            self.kind, self.policy = "indicator", policy
+        self.policy, self.obs_type, self.eps = policy, policy.obs_type, cfg.epsilon
+        self.neural = isinstance(policy, NeuralPolicy)
+        self.rows = 1 if self.neural else cfg.particles
+        self._rng = np.random.default_rng(seed)
+        self._last: np.ndarray | None = None     # each particle's action in the latest state
 
     def reset(self) -> None:
         self.policy.reset()
+        self._last = None
 
     def probs(self, obs: np.ndarray) -> np.ndarray:
         """(6,) probabilities of the partner's next action given its observation ``obs``."""
-        uniform = np.full(NUM_ACTIONS, 1.0 / NUM_ACTIONS)
-        if self.kind == "neural":
+        if self.neural:
             p = self.policy.probs(obs[None])[0].astype(np.float64)
-            return (1 - self.eps) * p + self.eps * uniform
-        a = int(self.policy.act_batch(obs[None])[0])
-        p = (self._noise + self.eps) * uniform
-        p[a] += 1 - self._noise - self._idle - self.eps
-        p[STAY] += self._idle
-        return p
+        else:
+            self._last = np.asarray(self.policy.act_batch(np.repeat(obs[None], self.rows, axis=0)), np.int64)
+            p = np.bincount(self._last, minlength=NUM_ACTIONS) / self.rows
+        return (1 - self.eps) * p + self.eps / NUM_ACTIONS
+
+    def observed(self, actions: np.ndarray) -> None:
+        """Resample the particles: those that took one of ``actions`` replace the others."""
+        if self._last is None:
+            return
+        keep = np.isin(self._last, actions)
+        self._last = None
+        if not keep.any() or keep.all():
+            return
+        src, dead = np.flatnonzero(keep), np.flatnonzero(~keep)
+        pick = src[self._rng.integers(src.size, size=dead.size)]
+        copy_rows = getattr(self.policy, "copy_rows", None)
+        if copy_rows is not None:
+            copy_rows(pick, dead)
+            return
+        # ScriptedPolicy keeps its per-row memory as arrays with the rows first.
+        memory = getattr(self.policy, "_memory", None)
+        for value in (vars(memory).values() if memory is not None else ()):
+            if isinstance(value, np.ndarray) and value.shape[:1] == (self.rows,):
+                value[dead] = value[pick]
 
 
 class PartnerInference:
@@ -103,8 +110,8 @@ class PartnerInference:
             raise ValueError("a held-out policy cannot be a partner hypothesis")
         self.names = [e.name for e in entries]
         self.partner_ids = np.array([e.partner_id for e in entries], np.int64)
-        self._models = [_ActionModel(registry.load(e.name, layout=layout, seed=cfg.seed + k),
-                                     cfg.epsilon, layout, cfg.seed + k) for k, e in enumerate(entries)]
+        self._models = [_ActionModel(registry.load(e.name, layout=layout, seed=cfg.seed + k), cfg, cfg.seed + k)
+                        for k, e in enumerate(entries)]
         self._inverse = InverseDynamics(self.layout, cfg.horizon)
         self._loglik: deque[np.ndarray] = deque(maxlen=cfg.window)
         self.reset()
@@ -135,6 +142,8 @@ class PartnerInference:
         probs = self.action_probs(state, ego_seat)
         if actions.size:
             self._loglik.append(np.log(probs[:, actions].sum(axis=1)))
+        for m in self._models:
+            m.observed(actions)
 
     def update_transition(self, state: EngineState, next_state: EngineState, ego_seat: int,
                           ego_action: int | None = None) -> np.ndarray:
