@@ -1,0 +1,148 @@
+"""The asynchronous agent interface (paper section 4.2, appendix B): planning never blocks acting.
+
+An ``ActionQueue`` holds up to ``queue_size`` planned actions. Every tick, ``AgentRuntime.act``
+returns at once: the next queued action, or the fallback (STAY) when the queue is empty (an
+underrun). When fewer than ``replan_threshold`` actions remain and no plan is in flight, the
+runtime hands the latest observation to a background planner thread. A finished plan was made
+for the tick it started at, so the steps that elapsed while it ran are dropped from its front
+before it replaces the queue (staleness). A failing planner is counted and the agent keeps
+acting from the queue / fallback. ``synchronous=True`` plans in the caller's thread instead
+(offline evaluation: every plan is fresh, nothing is dropped).
+
+Counters (``RuntimeStats``): plans made, planner latency (ms) per plan, underruns, stale steps
+dropped, planner errors.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from .config import RuntimeConfig
+
+Planner = Callable[[Any], Sequence[int]]   # observation (or context) -> planned action ids
+
+
+@dataclass
+class RuntimeStats:
+    plans: int = 0
+    latencies_ms: list[float] = field(default_factory=list)
+    underruns: int = 0
+    stale_dropped: int = 0
+    planner_errors: int = 0
+    ticks: int = 0
+
+    def summary(self) -> dict[str, float]:
+        lat = np.array(self.latencies_ms) if self.latencies_ms else np.zeros(1)
+        return {"ticks": self.ticks, "plans": self.plans, "underruns": self.underruns,
+                "stale_dropped": self.stale_dropped, "planner_errors": self.planner_errors,
+                "latency_median_ms": float(np.median(lat)), "latency_p95_ms": float(np.percentile(lat, 95))}
+
+
+class ActionQueue:
+    """A bounded FIFO of planned actions that a new plan replaces whole."""
+
+    def __init__(self, size: int):
+        self.size = size
+        self._q: deque[int] = deque()
+
+    def __len__(self) -> int:
+        return len(self._q)
+
+    def pop(self) -> int | None:
+        return self._q.popleft() if self._q else None
+
+    def replace(self, actions: Sequence[int]) -> None:
+        self._q = deque(int(a) for a in list(actions)[: self.size])
+
+    def peek(self) -> list[int]:
+        return list(self._q)
+
+    def clear(self) -> None:
+        self._q.clear()
+
+
+class AgentRuntime:
+    """Ticks the agent: immediate actions from the queue, re-planning in the background."""
+
+    def __init__(self, planner: Planner, config: RuntimeConfig = RuntimeConfig()):
+        self.planner, self.config = planner, config
+        self.queue = ActionQueue(config.queue_size)
+        self.stats = RuntimeStats()
+        self._lock = threading.Lock()
+        self._tick = 0
+        self._thread: threading.Thread | None = None
+        self._closed = False
+
+    # -- the execution loop -------------------------------------------------------------------
+    def act(self, observation: Any) -> int:
+        """This tick's action; never waits for the planner (unless synchronous)."""
+        if self.config.synchronous:
+            if len(self.queue) < max(self.config.replan_threshold, 1):
+                self._plan(observation, self._tick)
+        else:
+            with self._lock:
+                need = len(self.queue) < self.config.replan_threshold and not self.planning
+            if need:
+                self._start(observation)
+        with self._lock:
+            action = self.queue.pop()
+            self._tick += 1
+            self.stats.ticks += 1
+            if action is None:
+                self.stats.underruns += 1
+                action = self.config.fallback_action
+        return int(action)
+
+    @property
+    def planning(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    # -- the planning loop --------------------------------------------------------------------
+    def _start(self, observation: Any) -> None:
+        if self._closed:
+            return
+        started = self._tick
+        self._thread = threading.Thread(target=self._plan, args=(observation, started), daemon=True)
+        self._thread.start()
+
+    def _plan(self, observation: Any, started: int) -> None:
+        t0 = time.perf_counter()
+        try:
+            plan = list(self.planner(observation))
+        except Exception:   # a failing planner must not freeze the game: keep acting on what we have
+            with self._lock:
+                self.stats.planner_errors += 1
+            return
+        latency = (time.perf_counter() - t0) * 1000
+        with self._lock:
+            elapsed = self._tick - started   # ticks that passed while planning: those steps are gone
+            self.stats.plans += 1
+            self.stats.latencies_ms.append(latency)
+            self.stats.stale_dropped += min(elapsed, len(plan))
+            self.queue.replace(plan[elapsed:])
+
+    def planned(self) -> list[int]:
+        """The actions queued now (what the agent intends to do next)."""
+        with self._lock:
+            return self.queue.peek()
+
+    def wait(self, timeout: float | None = None) -> None:
+        """Block until the plan in flight (if any) lands: for tests and clean shutdown."""
+        if self._thread is not None:
+            self._thread.join(timeout)
+
+    def reset(self) -> None:
+        self.wait()
+        with self._lock:
+            self.queue.clear()
+            self._tick = 0
+        self.stats = RuntimeStats()
+
+    def close(self) -> None:
+        self._closed = True
+        self.wait()

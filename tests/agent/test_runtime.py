@@ -1,0 +1,80 @@
+"""The asynchronous action queue under fast, slow and failing planners."""
+from __future__ import annotations
+
+import threading
+import time
+
+from dizco_agent.config import RuntimeConfig
+from dizco_agent.runtime import ActionQueue, AgentRuntime
+
+
+def test_queue_replaces_whole_and_is_bounded():
+    q = ActionQueue(4)
+    q.replace([1, 2, 3, 4, 5, 6])
+    assert q.peek() == [1, 2, 3, 4]
+    assert q.pop() == 1
+    q.replace([5])
+    assert q.peek() == [5] and q.pop() == 5 and q.pop() is None
+
+
+def test_synchronous_mode_plans_in_the_callers_thread():
+    calls = []
+
+    def planner(obs):
+        calls.append(threading.current_thread())
+        return [obs] * 8
+
+    rt = AgentRuntime(planner, RuntimeConfig(replan_threshold=4, synchronous=True))
+    actions = [rt.act(2) for _ in range(10)]
+    assert actions == [2] * 10
+    assert all(t is threading.main_thread() for t in calls)
+    assert rt.stats.underruns == 0 and rt.stats.stale_dropped == 0
+
+
+def test_slow_planner_never_blocks_and_stale_steps_are_dropped():
+    release = threading.Event()
+
+    def planner(obs):
+        release.wait(5)
+        return list(range(10))   # a plan made for the tick planning started at
+
+    rt = AgentRuntime(planner, RuntimeConfig(queue_size=32, replan_threshold=2, fallback_action=4))
+    t0 = time.perf_counter()
+    first = [rt.act(None) for _ in range(3)]          # planner is stuck: every tick falls back at once
+    assert time.perf_counter() - t0 < 0.5
+    assert first == [4, 4, 4] and rt.stats.underruns == 3
+    release.set()
+    rt.wait(5)
+    # 3 ticks passed while planning: actions 0, 1, 2 are stale, the queue starts at 3.
+    assert rt.planned()[0] == 3 and rt.stats.stale_dropped == 3
+    assert rt.act(None) == 3
+
+
+def test_replans_when_queue_runs_low_and_replaces_it():
+    n = {"plans": 0}
+
+    def planner(obs):
+        n["plans"] += 1
+        return [n["plans"]] * 6
+
+    rt = AgentRuntime(planner, RuntimeConfig(replan_threshold=3))
+    rt.act(None)
+    rt.wait(2)
+    seen = []
+    for _ in range(12):
+        seen.append(rt.act(None))
+        rt.wait(2)
+    assert n["plans"] >= 3 and set(seen) >= {1, 2}
+
+
+def test_failing_planner_falls_back_and_counts():
+    def planner(obs):
+        raise RuntimeError("world model exploded")
+
+    rt = AgentRuntime(planner, RuntimeConfig(replan_threshold=1, fallback_action=4))
+    for _ in range(5):
+        assert rt.act(None) == 4
+        rt.wait(2)
+    assert rt.stats.planner_errors >= 1 and rt.stats.underruns == 5
+    summary = rt.stats.summary()
+    assert summary["underruns"] == 5 and summary["plans"] == 0
