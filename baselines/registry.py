@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+from dizco_envs.overcooked.constants import Terrain
 from dizco_envs.overcooked.layouts import load_layout
 from dizco_envs.overcooked_v0 import AGENTS
 
@@ -123,6 +124,10 @@ def write_manifest(layout: str) -> list[PartnerEntry]:
     old = [] if not path.exists() else [PartnerEntry(**e) for e in json.loads(path.read_text())["partners"]]
     ids = {e.name: e.partner_id for e in old}
     names = training_population_names(available(layout))
+    lay = load_layout(layout)
+    if not (lay.terrain == Terrain.TOMATO_DISPENSER).any():
+        # Without tomatoes, tomato_first plays exactly like onion_first: one behaviour, one id.
+        names = [n for n in names if n != "scripted_tomato_first"]
     next_id = max(ids.values(), default=-1) + 1
     entries = []
     for n in names:

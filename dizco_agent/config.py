@@ -40,7 +40,7 @@ class WorldModelConfig:
     layout: str = "counter_circuit"
     horizon: int = 32                  # H_fixed in the paper
     num_partners: int = 27             # set from the training manifest; index num_partners = dropped
-    base_channels: int = 128
+    base_channels: int = 64            # 64 keeps a 4-step I x J = 10 guided sample ~60-80 ms on 1 CPU core
     channel_mults: tuple[int, ...] = (1, 2)
     frame_embed: int = 128             # each (C_dyn, W, H) frame is embedded to this width
     blocks_per_level: int = 1          # FiLM residual blocks per U-Net level (CPU latency budget)
@@ -62,7 +62,7 @@ class ProposerConfig:
     horizon: int = 32
     history: int = 4                   # N past states besides the current one
     base_channels: int = 64
-    channel_mults: tuple[int, ...] = (1, 2, 4)
+    channel_mults: tuple[int, ...] = (1, 2)   # 2 levels: at batch 10 the net is op-overhead bound
     blocks_per_level: int = 1          # FiLM residual blocks per U-Net level (CPU latency budget)
     cond_dim: int = 128                # width of the FiLM vector: noise + history + reward-to-go
     state_embed: int = 64              # per-state embedding of the history (N + 1 states, concatenated)
@@ -82,6 +82,7 @@ class SamplerConfig:
     sigma_max: float = 80.0
     rho: float = 7.0
     solver: str = "euler"              # "euler" (1 denoiser call per step) or "heun" (2, last step 1)
+    bf16: bool = False                 # bf16 autocast of the denoiser net (~1.3x faster on AMX CPUs)
 
 
 @dataclass(frozen=True)

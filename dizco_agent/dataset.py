@@ -1,8 +1,8 @@
 """The DiZCo offline dataset: the expert cooperator with every training partner, both seats.
 
 Why: both diffusion models learn from joint trajectories of a strong cooperator with a diverse
-population (paper section 4). The world model needs ego-view frames, the ego's actions and the
-partner's id; the action proposer needs state histories and the reward still to come.
+population (paper section 4): the world model needs ego-view frames, ego actions and partner ids,
+the action proposer state histories and the reward still to come.
 
 Generation (``generate`` / ``main``, the ``dizco data`` command): for each partner of the
 training manifest, all its episodes run together in one ``OvercookedVectorEnv``; episode k has
@@ -31,9 +31,9 @@ import json
 import os
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, fields
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -67,10 +67,6 @@ def full_planes(layout: Layout, x: np.ndarray) -> np.ndarray:
 
 # -- generation -----------------------------------------------------------------------------
 
-def data_dir(layout: str, out: str | Path | None = None) -> Path:
-    return Path(out) if out is not None else RUNS / layout / "data"
-
-
 def shard_name(partner_id: int, index: int) -> str:
     return f"p{partner_id:03d}_s{index:03d}.npz"
 
@@ -89,8 +85,12 @@ def _check_not_held_out(name: str, policy=None) -> None:
     assert meta is None or not is_evaluation_only(meta), f"{name!r} is an evaluation-only checkpoint"
 
 
-def rollout_partner(cfg: DataConfig, partner_name: str, partner_id: int) -> dict[str, np.ndarray]:
-    """Every episode of the expert with one partner, in one batched env; arrays as in a shard."""
+def rollout_partner(cfg: DataConfig, partner_name: str, partner_id: int,
+                    on_step: Callable[[int], None] | None = None) -> dict[str, np.ndarray]:
+    """Every episode of the expert with one partner, in one batched env; arrays as in a shard.
+
+    ``on_step(n)`` is called after each batched step with the number of env steps taken.
+    """
     from baselines import registry
     from dizco_envs.overcooked.observations import ObsType, encode
     from dizco_envs.overcooked.vector import OvercookedVectorEnv
@@ -108,19 +108,16 @@ def rollout_partner(cfg: DataConfig, partner_name: str, partner_id: int) -> dict
     n, t_max = cfg.episodes_per_partner, cfg.horizon
     vec = OvercookedVectorEnv(n, layout=cfg.layout, horizon=t_max, obs_type="lossless")
     obs = vec.reset(seed=base_seed)
-    lay = vec.layout
-    rows = np.arange(n)
-    seat = (rows % 2).astype(np.int64)
+    lay, rows = vec.layout, np.arange(n)
+    seat = rows % 2
     planes = np.empty((n, t_max + 1, NUM_DYNAMIC, lay.width, lay.height), np.uint8)
-    ego_a = np.empty((n, t_max), np.uint8)
-    partner_a = np.empty((n, t_max), np.uint8)
+    ego_a, partner_a = np.empty((n, t_max), np.uint8), np.empty((n, t_max), np.uint8)
     reward = np.empty((n, t_max), np.int16)
     joint = np.empty((n, 2), np.int64)
 
     def record(t: int, lossless: np.ndarray) -> None:
         ego_view = lossless[rows, seat]
-        if ego_view.max(initial=0) > 255 or ego_view.min(initial=0) < 0:
-            raise ValueError("plane values do not fit uint8")
+        assert 0 <= ego_view.min() and ego_view.max() <= 255, "plane values do not fit uint8"
         planes[:, t] = dynamic_planes(ego_view)
 
     for t in range(t_max):
@@ -133,8 +130,9 @@ def rollout_partner(cfg: DataConfig, partner_name: str, partner_id: int) -> dict
         a_p = partner.act_batch(views[partner.obs_type][rows, 1 - seat])
         joint[rows, seat], joint[rows, 1 - seat] = a_e, a_p
         ego_a[:, t], partner_a[:, t] = a_e, a_p
-        obs, rew, _, done, infos = vec.step(joint)
-        reward[:, t] = rew
+        obs, reward[:, t], _, done, infos = vec.step(joint)
+        if on_step is not None:
+            on_step(n)
         if t == t_max - 1:
             assert done.all()
             record(t_max, infos["final_obs"])
@@ -146,10 +144,14 @@ def rollout_partner(cfg: DataConfig, partner_name: str, partner_id: int) -> dict
             "episode": rows.astype(np.int32), "meta": np.array(json.dumps(meta))}
 
 
-def _write_atomic(path: Path, arrays: dict[str, np.ndarray]) -> None:
+def _write_atomic(path: Path, data: dict[str, np.ndarray] | str) -> None:
+    """Write a compressed npz (a dict of arrays) or a text file via a tmp file and ``os.replace``."""
     tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        np.savez_compressed(f, **arrays)
+    if isinstance(data, str):
+        tmp.write_text(data)
+    else:
+        with open(tmp, "wb") as f:
+            np.savez_compressed(f, **data)
     os.replace(tmp, path)
 
 
@@ -181,28 +183,26 @@ def _check_config(folder: Path, cfg: DataConfig, entries) -> None:
         merged = {p["name"]: p for p in old.get("partners", [])} | {p["name"]: p for p in doc["partners"]}
         doc["partners"] = sorted(merged.values(), key=lambda p: p["partner_id"])
     folder.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(doc, indent=1))
-    os.replace(tmp, path)
+    _write_atomic(path, json.dumps(doc, indent=1))
+
+
+def _stat(x: np.ndarray, f=np.mean) -> float:
+    return float(f(x)) if x.size else float("nan")
 
 
 def summarize(folder: Path, entries) -> dict:
     """Episodes, steps and team reward (mean, std) per partner, read back from the shards."""
     per_partner = []
     for name, pid in entries:
-        returns, seats = [], []
+        returns, seats = [np.zeros(0)], [np.zeros(0)]
         for path in sorted(folder.glob(f"p{pid:03d}_s*.npz")):
             with np.load(path) as z:
                 returns.append(z["reward"].astype(np.int64).sum(axis=1))
                 seats.append(z["ego_seat"])
-        r = np.concatenate(returns) if returns else np.zeros(0)
-        s = np.concatenate(seats) if seats else np.zeros(0)
-        per_partner.append({
-            "partner": name, "partner_id": pid, "episodes": int(r.size),
-            "mean": float(r.mean()) if r.size else float("nan"), "std": float(r.std()) if r.size else float("nan"),
-            "mean_ego_seat_0": float(r[s == 0].mean()) if (s == 0).any() else float("nan"),
-            "mean_ego_seat_1": float(r[s == 1].mean()) if (s == 1).any() else float("nan"),
-        })
+        r, s = np.concatenate(returns), np.concatenate(seats)
+        per_partner.append({"partner": name, "partner_id": pid, "episodes": int(r.size), "mean": _stat(r),
+                            "std": _stat(r, np.std), "mean_ego_seat_0": _stat(r[s == 0]),
+                            "mean_ego_seat_1": _stat(r[s == 1])})
     return {"partners": per_partner, "episodes": sum(p["episodes"] for p in per_partner)}
 
 
@@ -214,7 +214,7 @@ def generate(cfg: DataConfig, out: str | Path | None = None, partners: Sequence 
     """
     from tqdm import tqdm
 
-    folder = data_dir(cfg.layout, out)
+    folder = Path(out) if out is not None else RUNS / cfg.layout / "data"
     entries = _resolve_partners(cfg.layout, partners)
     _check_config(folder, cfg, entries)
     ranges = _shard_ranges(cfg)
@@ -225,13 +225,12 @@ def generate(cfg: DataConfig, out: str | Path | None = None, partners: Sequence 
                disable=not progress, desc=f"data {cfg.layout}")
     for name, pid in todo:
         bar.set_postfix_str(name)
-        arrays = rollout_partner(cfg, name, pid)
+        arrays = rollout_partner(cfg, name, pid, on_step=bar.update)
         for k, (a, b) in enumerate(ranges):
             path = folder / shard_name(pid, k)
             if not path.exists():
                 _write_atomic(path, {key: (v if v.ndim == 0 else v[a:b]) for key, v in arrays.items()})
         steps += cfg.episodes_per_partner * cfg.horizon
-        bar.update(cfg.episodes_per_partner * cfg.horizon)
     bar.close()
     elapsed = time.perf_counter() - start
     summary = summarize(folder, entries)
@@ -239,9 +238,7 @@ def generate(cfg: DataConfig, out: str | Path | None = None, partners: Sequence 
                    steps=summary["episodes"] * cfg.horizon, generated_steps=steps,
                    steps_per_s=steps / elapsed if steps else None,
                    bytes_on_disk=sum(p.stat().st_size for p in folder.glob("p*_s*.npz")))
-    tmp = folder / "summary.json.tmp"
-    tmp.write_text(json.dumps(summary, indent=1))
-    os.replace(tmp, folder / "summary.json")
+    _write_atomic(folder / "summary.json", json.dumps(summary, indent=1))
     return summary
 
 
@@ -260,18 +257,17 @@ def format_summary(summary: dict) -> str:
 def main(argv: list[str] | None = None) -> int:
     d = DataConfig()
     parser = argparse.ArgumentParser(prog="dizco data", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--layout", default=d.layout)
-    parser.add_argument("--expert", default=d.expert)
-    parser.add_argument("--episodes-per-partner", type=int, default=d.episodes_per_partner)
-    parser.add_argument("--episodes-per-shard", type=int, default=d.episodes_per_shard)
-    parser.add_argument("--horizon", type=int, default=d.horizon)
-    parser.add_argument("--seed", type=int, default=d.seed)
+    for f in fields(DataConfig):   # every DataConfig knob, e.g. --episodes-per-partner
+        parser.add_argument("--" + f.name.replace("_", "-"), type=type(getattr(d, f.name)), default=getattr(d, f.name))
     parser.add_argument("--out", help="output folder (default runs/<layout>/data)")
     parser.add_argument("--partners", help="comma-separated names instead of the manifest (smoke runs only)")
+    parser.add_argument("--torch-threads", type=int, default=1,
+                        help="torch CPU threads (tiny MLPs: more threads mostly contend; 1 is also reproducible)")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
-    cfg = DataConfig(layout=args.layout, expert=args.expert, episodes_per_partner=args.episodes_per_partner,
-                     episodes_per_shard=args.episodes_per_shard, horizon=args.horizon, seed=args.seed)
+    import torch
+    torch.set_num_threads(args.torch_threads)
+    cfg = DataConfig(**{f.name: getattr(args, f.name) for f in fields(DataConfig)})
     partners = args.partners.split(",") if args.partners else None
     summary = generate(cfg, out=args.out, partners=partners, progress=not args.no_progress)
     print(format_summary(summary))
@@ -300,16 +296,13 @@ class WindowDataset:
                  pad_end: bool = True, _arrays: dict | None = None):
         self.horizon, self.history, self.pad_end = int(horizon), int(history), bool(pad_end)
         self._arrays = _arrays if _arrays is not None else self._load(shards)
-        a = self._arrays
-        self.layout = load_layout(a["layout"])
-        self.num_steps = a["reward"].shape[1]
-        t = self.num_steps
-        last = t if pad_end else t - self.horizon + 1
-        if last <= 0:
-            raise ValueError(f"episodes of {t} steps are shorter than the horizon {self.horizon}")
-        n = a["reward"].shape[0]
-        self._ep = np.repeat(np.arange(n), last)
-        self._t = np.tile(np.arange(last), n)
+        self.layout = load_layout(self._arrays["layout"])
+        self.num_steps = self._arrays["reward"].shape[1]
+        starts = self.num_steps if pad_end else self.num_steps - self.horizon + 1   # window starts per episode
+        if starts <= 0:
+            raise ValueError(f"episodes of {self.num_steps} steps are shorter than the horizon {self.horizon}")
+        self._ep = np.repeat(np.arange(self.num_episodes), starts)
+        self._t = np.tile(np.arange(starts), self.num_episodes)
 
     @staticmethod
     def _load(shards) -> dict:

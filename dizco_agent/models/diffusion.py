@@ -121,9 +121,12 @@ def guided(denoise_fn: DenoiseFn, x: Tensor, sigma: Tensor, conds: Sequence[Cond
         return denoise_fn(x, sigma, conds[1])
     n = len(conds)
     out = denoise_fn(x.repeat(n, *([1] * (x.dim() - 1))), sigma.repeat(n), Condition.cat(conds))
-    # D_u + sum_k w_k (D_k - D_u) = (1 - sum w) D_u + sum_k w_k D_k: one weighted sum over variants.
-    coeffs = torch.tensor([1 - sum(weights), *weights], dtype=out.dtype, device=out.device)
-    return torch.tensordot(coeffs, out.reshape(n, -1), dims=1).view_as(x)
+    # D_u + sum_k w_k (D_k - D_u) = (1 - sum w) D_u + sum_k w_k D_k: fused multiply-adds, fp32.
+    parts = out.float().chunk(n, dim=0)
+    result = parts[0] * (1 - sum(weights))
+    for w, part in zip(weights, parts[1:]):
+        result.add_(part, alpha=w)
+    return result
 
 
 # ---------------------------------------------------------------- condition dropout (training)
@@ -167,7 +170,8 @@ def sample(denoise: Callable[[Tensor, Tensor], Tensor], shape: tuple[int, ...], 
     """Deterministic EDM sampling (no churn) from N(0, sigma_max^2) with ``cfg.steps`` steps.
 
     ``denoise(x, sigma (B,)) -> D``; the caller closes over conditions and guidance. ``cfg.solver``
-    is "euler" (one evaluation per step) or "heun" (two, except the last step to sigma = 0).
+    is "euler" (one evaluation per step) or "heun" (two, except the last step to sigma = 0);
+    ``cfg.bf16`` runs the denoiser under bf16 autocast while the sampler state stays fp32.
     """
     solver = cfg.solver
     if solver not in ("euler", "heun"):
@@ -175,6 +179,12 @@ def sample(denoise: Callable[[Tensor, Tensor], Tensor], shape: tuple[int, ...], 
     sigmas = karras_sigmas(cfg, device)
     x = torch.randn(shape, generator=generator, device=device) * sigmas[0]
     batch = shape[0]
+    if cfg.bf16:
+        plain = denoise
+
+        def denoise(x: Tensor, sigma: Tensor) -> Tensor:   # the net in bf16, the ODE state in fp32
+            with torch.autocast(torch.device(device).type, dtype=torch.bfloat16):
+                return plain(x, sigma).float()
     for s, s_next in zip(sigmas[:-1], sigmas[1:]):
         denoised = denoise(x, s.expand(batch))
         # Euler on the probability-flow ODE dx/dsigma = (x - D) / sigma, written as one lerp:

@@ -9,7 +9,8 @@ partner, reward-to-go) enters through one conditioning vector that FiLM-modulate
 
 Shape glossary (B = batch, L = sequence length, C = channels, D = ``cond_dim``):
 
-- sequences      (B, C, L)   channels-first, as ``nn.Conv1d`` wants; L divisible by 2**(levels-1)
+- sequences      (B, L, C)   token-major at the U-Net's boundary, (B, C, L) inside (``nn.Conv1d``);
+                             L divisible by 2**(levels - 1)
 - conditioning   (B, D)      one vector per sample, shared by all time steps
 - state planes   (B, W, Hg, 26) channel-last, the lossless encoding (see ``dizco_envs``)
 """
@@ -167,12 +168,14 @@ class Upsample1d(nn.Module):
 
 
 class TemporalUNet(nn.Module):
-    """(B, in_ch, L), (B, cond_dim) -> (B, out_ch, L): a FiLM-conditioned 1D U-Net over time.
+    """(B, L, in_ch), (B, cond_dim) -> (B, L, out_ch): a FiLM-conditioned 1D U-Net over time.
 
-    Level i works at length L / 2**i with ``base * mults[i]`` channels and ``blocks`` residual
-    blocks; one skip per level joins the matching up level; two blocks sit at the bottom. The
-    output head is pointwise (kernel 1): the temporal mixing has already happened, and a
-    pointwise head keeps a wide output (800 numbers per frame in the world model) cheap.
+    Inputs and outputs are token-major (one row per time step, what the models hold); inside,
+    activations are channels-first for ``nn.Conv1d``. Level i works at length L / 2**i with
+    ``base * mults[i]`` channels and ``blocks`` residual blocks; one skip per level joins the
+    matching up level; two blocks sit at the bottom. The output head is a per-step linear map:
+    the temporal mixing has already happened, and on CPU a matmul on token-major rows is ~1.5x
+    faster than a 1x1 conv for the wide world-model head (800 numbers per frame).
     """
 
     def __init__(self, in_ch: int, out_ch: int, cond_dim: int, base: int = 64,
@@ -198,13 +201,14 @@ class TemporalUNet(nn.Module):
             self.up.append(nn.ModuleList(FiLMResBlock1d(prev + ch if b == 0 else ch, ch, cond_dim) for b in range(blocks)))
             self.upsample.append(Upsample1d(ch) if i > 0 else nn.Identity())
             prev = ch
-        self.out = nn.Sequential(nn.GroupNorm(_groups(prev), prev), nn.SiLU(), nn.Conv1d(prev, out_ch, 1))
+        self.out_norm = nn.GroupNorm(_groups(prev), prev)
+        self.out = nn.Linear(prev, out_ch)
 
     def forward(self, x: Tensor, cond: Tensor) -> Tensor:
-        if x.shape[-1] % (2 ** (self.levels - 1)):
-            raise ValueError(f"sequence length {x.shape[-1]} is not divisible by 2**{self.levels - 1}")
+        if x.shape[1] % (2 ** (self.levels - 1)):
+            raise ValueError(f"sequence length {x.shape[1]} is not divisible by 2**{self.levels - 1}")
         cond = torch.nn.functional.silu(cond)   # once here rather than in every FiLM layer
-        h = self.in_conv(x)
+        h = self.in_conv(x.transpose(1, 2))
         skips = []
         for blocks, down in zip(self.down, self.downsample):
             for block in blocks:
@@ -218,7 +222,7 @@ class TemporalUNet(nn.Module):
             for block in blocks:
                 h = block(h, cond)
             h = up(h)
-        return self.out(h)
+        return self.out(torch.nn.functional.silu(self.out_norm(h)).transpose(1, 2))
 
 
 def count_parameters(module: nn.Module) -> int:

@@ -88,7 +88,7 @@ class ActionProposer(nn.Module):
     def net(self, x_in: Tensor, c_noise: Tensor, cond: Condition) -> Tensor:
         """The raw EDM network F: (B, H, 6) -> (B, H, 6)."""
         emb = self.noise_embed(c_noise) + cond["hist"] + cond["rtg"]
-        return self.unet(x_in.transpose(1, 2), emb).transpose(1, 2)
+        return self.unet(x_in, emb)
 
     def denoise(self, x: Tensor, sigma: Tensor, cond: Condition) -> Tensor:
         return self.edm.denoise(self.net, x, sigma, cond)

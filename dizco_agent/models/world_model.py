@@ -126,8 +126,7 @@ class WorldModel(nn.Module):
         b, h = x_in.shape[:2]
         tokens = torch.cat([self.frame_in(x_in.reshape(b, h, -1)), cond["act"]], dim=-1)
         emb = self.noise_embed(c_noise) + cond["ctx"]
-        out = self.unet(tokens.transpose(1, 2), emb)                       # (B, frame_dim, H)
-        return out.transpose(1, 2).reshape(b, h, *self.frame_shape)
+        return self.unet(tokens, emb).view(b, h, *self.frame_shape)
 
     def denoise(self, x: Tensor, sigma: Tensor, cond: Condition) -> Tensor:
         return self.edm.denoise(self.net, x, sigma, cond)

@@ -12,7 +12,8 @@ log-likelihoods divided by ``temperature`` (uniform prior).
 Action probabilities per partner kind:
 
 - neural (PPO, BC): the network's softmax (``probs``; BC's unstuck rule is ignored);
-- scripted and other row-stateful policies: a small particle filter. ``particles`` copies of the
+- scripted and other policies without ``probs``: a small particle filter (with one particle it
+  is the epsilon-smoothed indicator of the action the policy would take). ``particles`` copies of the
   policy run as rows of one batch (one decode per step), each with its own memory and random
   draws, so the share of particles choosing an action estimates its probability, idle spells,
   random actions, waiting and stepping aside included. After each real step the particles
@@ -47,7 +48,7 @@ class InferenceConfig:
     window: int = 32           # K: real steps of evidence kept
     temperature: float = 1.0   # > 1 flattens the posterior (several partners stay plausible)
     epsilon: float = 0.05      # uniform mixture of every action distribution
-    particles: int = 8         # rows per stateful (scripted) partner model
+    particles: int = 16        # rows per stateful (scripted) partner model
     top_k: int = 3             # partners returned by ``mix``
     horizon: int = DEFAULT_HORIZON   # sets the urgency plane of the partners' observations
     seed: int = 0
@@ -110,8 +111,11 @@ class PartnerInference:
             raise ValueError("a held-out policy cannot be a partner hypothesis")
         self.names = [e.name for e in entries]
         self.partner_ids = np.array([e.partner_id for e in entries], np.int64)
-        self._models = [_ActionModel(registry.load(e.name, layout=layout, seed=cfg.seed + k), cfg, cfg.seed + k)
-                        for k, e in enumerate(entries)]
+        from baselines.bc import is_evaluation_only
+        policies = [registry.load(e.name, layout=layout, seed=cfg.seed + k) for k, e in enumerate(entries)]
+        if any(hasattr(p, "meta") and is_evaluation_only(p.meta) for p in policies):
+            raise ValueError("an evaluation-only (held-out) checkpoint cannot be a partner hypothesis")
+        self._models = [_ActionModel(p, cfg, cfg.seed + k) for k, p in enumerate(policies)]
         self._inverse = InverseDynamics(self.layout, cfg.horizon)
         self._loglik: deque[np.ndarray] = deque(maxlen=cfg.window)
         self.reset()

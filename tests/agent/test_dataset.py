@@ -133,8 +133,14 @@ def test_split_by_episode(data):
 
 
 def test_cli_prints_the_summary(tmp_path, capsys):
-    assert main(["--layout", "multi_strategy", "--expert", "scripted_onion_first", "--partners", "scripted_noisy",
-                 "--episodes-per-partner", "2", "--episodes-per-shard", "2", "--horizon", "20",
-                 "--out", str(tmp_path), "--no-progress"]) == 0
+    import torch
+    threads = torch.get_num_threads()   # main sets the process's torch threads; put them back
+    try:
+        rc = main(["--layout", "multi_strategy", "--expert", "scripted_onion_first", "--partners", "scripted_noisy",
+                   "--episodes-per-partner", "2", "--episodes-per-shard", "2", "--horizon", "20",
+                   "--out", str(tmp_path), "--no-progress"])
+    finally:
+        torch.set_num_threads(threads)
+    assert rc == 0
     out = capsys.readouterr().out
     assert "scripted_noisy" in out and "2 episodes" in out
