@@ -1,0 +1,91 @@
+"""Search over imagined trajectories (paper Algorithm 1).
+
+1. The proposer gives I candidate ego plans of H actions from the recent history and a
+   reward-to-go target.
+2. The world model imagines J futures for every plan, all I x J in one batch.
+3. Each imagined trajectory is scored by R(s, s') summed over consecutive frames
+   (``PlaneReward``: deliveries, plus an optional documented shaping term).
+4. The best of all I x J trajectories is grounded into real actions by inverse dynamics,
+   chained along it from the REAL current state; the first ``plan_steps`` actions are returned.
+
+Ties (often: no imagined delivery within H steps) are broken by the mean return of the plan
+over its J futures, then by the proposer's order, so that a plan that delivers in most
+imagined futures beats one that delivers in a lucky one.
+
+Shapes: history (N+1, W, H, 26); plans (I, H); futures (I, J, H, 20, W, H); returns (I, J).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from dizco_envs.overcooked.state import EngineState
+
+from .inverse_dynamics import InverseDynamics
+from .reward import PlaneReward
+
+
+@dataclass(frozen=True)
+class PartnerCondition:
+    """Which partner the world model imagines: none (unconditional), one id, or a weighted mix."""
+
+    ids: tuple[int, ...] = ()
+    weights: tuple[float, ...] = ()
+
+    @classmethod
+    def unconditional(cls) -> "PartnerCondition":
+        return cls()
+
+    @classmethod
+    def single(cls, partner_id: int) -> "PartnerCondition":
+        return cls((int(partner_id),), (1.0,))
+
+
+class Proposer(Protocol):
+    def propose(self, history: np.ndarray, reward_to_go: float, n: int, seed: int) -> np.ndarray: ...
+
+
+class Imaginer(Protocol):
+    def imagine(self, state: np.ndarray, plans: np.ndarray, partner: PartnerCondition, sims: int,
+                seed: int) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class SearchResult:
+    actions: np.ndarray      # (plan_steps,) grounded ego actions to execute
+    plan: np.ndarray         # (H,) the chosen candidate as proposed
+    grounded: np.ndarray     # (H,) the whole grounded plan
+    returns: np.ndarray      # (I, J) imagined return of every trajectory
+    best: tuple[int, int]    # (i, j) of the chosen trajectory
+    plans: np.ndarray        # (I, H) all candidates
+
+
+def choose(returns: np.ndarray) -> tuple[int, int]:
+    """argmax over all I x J, ties broken by the plan's mean return, then by index."""
+    best = returns.max()
+    cand = np.argwhere(returns == best)
+    means = returns.mean(axis=1)
+    i, j = min(((int(i), int(j)) for i, j in cand), key=lambda ij: (-means[ij[0]], ij))
+    return i, j
+
+
+def search(state: EngineState, ego_seat: int, history: np.ndarray, proposer: Proposer, imaginer: Imaginer,
+           reward: PlaneReward, inverse: InverseDynamics, num_candidates: int, sims_per_candidate: int,
+           plan_steps: int, reward_to_go: float, partner: PartnerCondition, seed: int = 0) -> SearchResult:
+    """Algorithm 1 from the real ``state`` (one kitchen) with the ego in seat ``ego_seat``."""
+    plans = np.asarray(proposer.propose(history, reward_to_go, num_candidates, seed), np.int64)
+    if plans.ndim != 2 or plans.shape[0] != num_candidates:
+        raise ValueError(f"proposer returned plans of shape {plans.shape}, expected ({num_candidates}, H)")
+    futures = np.asarray(imaginer.imagine(history[-1], plans, partner, sims_per_candidate, seed))
+    i_n, j_n = num_candidates, sims_per_candidate
+    if futures.shape[:3] != (i_n, j_n, plans.shape[1]):
+        raise ValueError(f"world model returned futures of shape {futures.shape}, expected "
+                         f"({i_n}, {j_n}, {plans.shape[1]}, 20, W, H)")
+    s0 = np.repeat(history[-1][None], i_n * j_n, axis=0)
+    returns = reward.trajectory_return(s0, futures.reshape(i_n * j_n, *futures.shape[2:])).reshape(i_n, j_n)
+    i, j = choose(returns)
+    grounded = inverse.ground_plan(state, futures[i, j], ego_seat)
+    return SearchResult(actions=grounded.ego_actions[:plan_steps].copy(), plan=plans[i],
+                        grounded=grounded.ego_actions, returns=returns, best=(i, j), plans=plans)

@@ -1,0 +1,80 @@
+"""Algorithm 1 with stand-in models: the search finds the plan that really delivers."""
+from __future__ import annotations
+
+import numpy as np
+
+from baselines.policy import PolicyBase
+from dizco_agent.planning.inverse_dynamics import InverseDynamics
+from dizco_agent.planning.oracles import EngineImaginer, GoToOnionProposer, RandomProposer
+from dizco_agent.planning.reward import PlaneReward
+from dizco_agent.planning.search import PartnerCondition, choose, search
+from dizco_envs import overcooked_v0
+from dizco_envs.overcooked import Action, load_layout
+from dizco_envs.overcooked.lossless import encode_lossless
+from dizco_envs.overcooked.state_dict import from_state_dict
+
+
+class Stay(PolicyBase):
+    name = "stay"
+
+    def act_batch(self, obs):
+        return np.full(len(obs), Action.STAY)
+
+
+class FixedPlans:
+    def __init__(self, plans):
+        self.plans = np.asarray(plans)
+
+    def propose(self, history, reward_to_go, n, seed):
+        return self.plans[:n]
+
+
+def _soup_at_window_state():
+    env = overcooked_v0.parallel_env()
+    env.reset()
+    d = env.state_dict()
+    soup = {"name": "soup", "position": (6, 1), "_ingredients": [{"name": "onion", "position": (6, 1)}] * 3,
+            "cooking_tick": 20, "cook_time": 20, "_cooking_tick": 20}
+    # Player 0 one step north of the window cell's neighbour: (6, 1) facing north; the window is (7, 2).
+    d["players"][0].update(position=(6, 1), orientation=(0, -1), held_object=soup)
+    return from_state_dict(load_layout("counter_circuit"), d)
+
+
+def test_choose_breaks_ties_by_the_plan_mean():
+    returns = np.array([[0, 20, 0], [20, 20, 0], [0, 0, 0]])
+    assert choose(returns) == (1, 0)
+
+
+def test_search_finds_the_delivering_plan_with_a_perfect_model():
+    layout = load_layout("counter_circuit")
+    state = _soup_at_window_state()
+    h = 8
+    stay = [Action.STAY] * h
+    wander = [Action.WEST] * h
+    deliver = [Action.SOUTH, Action.EAST, Action.INTERACT] + [Action.STAY] * (h - 3)   # to (6,2), face east
+    proposer = FixedPlans([stay, wander, deliver])
+    imaginer = EngineImaginer(layout, Stay())
+    history = encode_lossless(layout, state, 400)[:, 0]
+    result = search(state, 0, history, proposer, imaginer, PlaneReward(layout), InverseDynamics(layout),
+                    num_candidates=3, sims_per_candidate=2, plan_steps=4, reward_to_go=150.0,
+                    partner=PartnerCondition.unconditional())
+    assert result.best[0] == 2
+    assert result.returns[2].tolist() == [20.0, 20.0] and result.returns[:2].max() == 0
+    # The grounded actions reproduce the delivery in the real engine.
+    env = overcooked_v0.parallel_env()
+    from dizco_envs.overcooked.state_dict import to_state_dict
+    env.reset(options={"state": to_state_dict(layout, state)})
+    total = 0.0
+    for a in result.actions:
+        _, r, *_ = env.step({"player_0": int(a), "player_1": int(Action.STAY)})
+        total += r["player_0"]
+    assert total == 20.0
+
+
+def test_heuristic_and_random_proposers_make_valid_plans():
+    layout = load_layout("counter_circuit")
+    state = _soup_at_window_state()
+    history = encode_lossless(layout, state, 400)[:, 0]
+    for proposer in (GoToOnionProposer(layout, horizon=16), RandomProposer(horizon=16)):
+        plans = proposer.propose(history, 150.0, 4, seed=0)
+        assert plans.shape == (4, 16) and plans.min() >= 0 and plans.max() < 6
