@@ -7,7 +7,8 @@ runtime hands the latest observation to a background planner thread. A finished 
 for the tick it started at, so the steps that elapsed while it ran are dropped from its front
 before it replaces the queue (staleness). A failing planner is counted and the agent keeps
 acting from the queue / fallback. ``synchronous=True`` plans in the caller's thread instead
-(offline evaluation: every plan is fresh, nothing is dropped).
+(offline evaluation: a plan is made when the queue is empty, its actions all run, nothing is
+dropped).
 
 Counters (``RuntimeStats``): plans made, planner latency (ms) per plan, underruns, stale steps
 dropped, planner errors.
@@ -82,7 +83,7 @@ class AgentRuntime:
     def act(self, observation: Any) -> int:
         """This tick's action; never waits for the planner (unless synchronous)."""
         if self.config.synchronous:
-            if len(self.queue) < max(self.config.replan_threshold, 1):
+            if not len(self.queue):   # offline: execute the whole plan, then plan afresh
                 self._plan(observation, self._tick)
         else:
             with self._lock:

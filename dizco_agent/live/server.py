@@ -131,6 +131,7 @@ class LiveState:
         self.summaries: deque[dict] = deque(maxlen=100)
         self.numbers = itertools.count(1)
         self.sockets: set[web.WebSocketResponse] = set()
+        self.tasks: set[asyncio.Task] = set()   # tick and clean-up tasks, awaited at shutdown
 
 
 STATE = web.AppKey("live_state", LiveState)
@@ -171,7 +172,7 @@ async def _run_ticks(live: LiveState, game: LiveGame) -> None:
 def _finish(live: LiveState, game: LiveGame) -> asyncio.Future:
     """End ``game`` once (summary, recording, release the agent); every caller awaits the same task."""
     if game.finisher is None:
-        game.finisher = asyncio.ensure_future(_finish_once(live, game))
+        game.finisher = _spawn(live, _finish_once(live, game))
     return asyncio.shield(game.finisher)
 
 
@@ -193,10 +194,12 @@ async def _finish_once(live: LiveState, game: LiveGame) -> None:
     threading.Thread(target=s.seat.close, name=f"close-game-{game.number}", daemon=True).start()
     game.summary = summary
     live.summaries.append(summary)
+    live.games.pop(game.number, None)   # a finished game holds no slot, even while its socket closes
     agent = summary["agent"]
+    p95 = agent.get("latency_p95_ms")
     log.info("game %d %s: score %d, soups %d, steps %d, slow ticks %d, underruns %s, planner p95 %s ms",
              game.number, s.ended, summary["score"], summary["soups"], summary["steps"], summary["slow_ticks"],
-             agent.get("underruns", "-"), agent.get("latency_p95_ms", "-"))
+             agent.get("underruns", "-"), "-" if p95 is None else f"{p95:.1f}")
     game.outbox.put({"type": "end", "summary": summary}, final=True)
 
 
@@ -225,11 +228,14 @@ async def websocket(request: web.Request) -> web.WebSocketResponse:
     number = next(live.numbers)
     cfg = dataclasses.replace(live.config.game, seed=live.config.game.seed + number - 1)
     live.loading += 1
+    agent_seat = "player_1" if cfg.human_seat == "player_0" else "player_0"
+
+    def build() -> tuple[GameSession, dict]:   # loading and the first reset are slow: off the loop
+        seat = make_seat(live.factory(agent_seat, cfg.seed), live.config.async_partner)
+        session = GameSession(cfg, seat, live.config.partner)
+        return session, session.start()
     try:
-        agent_seat = "player_1" if cfg.human_seat == "player_0" else "player_0"
-        policy = await asyncio.to_thread(live.factory, agent_seat, cfg.seed)
-        session = GameSession(cfg, make_seat(policy, live.config.async_partner), live.config.partner)
-        first = session.start()
+        session, first = await asyncio.to_thread(build)
     except Exception as e:
         log.exception("game %d: the partner could not be set up", number)
         return await _refuse(ws, f"the partner {live.config.partner!r} could not be set up: {e}")
@@ -259,7 +265,7 @@ async def websocket(request: web.Request) -> web.WebSocketResponse:
                     break
                 continue
             if kind == "start" and game.ticker is None:
-                game.ticker = asyncio.create_task(_run_ticks(live, game))
+                game.ticker = _spawn(live, _run_ticks(live, game))
             elif kind == "action" and game.ticker is not None and not session.done:
                 session.press(action)
             elif kind == "quit":
@@ -267,15 +273,31 @@ async def websocket(request: web.Request) -> web.WebSocketResponse:
                 if game.ticker is None:
                     await _finish(live, game)
     finally:
+        # aiohttp may cancel this handler when the page goes away; the cleanup runs as its own task
+        # so that cancellation neither skips it nor reaches the tick task (awaiting a task directly
+        # would cancel it too).
         session.end("closed")   # no-op when the game had already ended
-        if game.ticker is not None:
-            await game.ticker    # it notices the end within one tick, then finishes the game
-        await _finish(live, game)
-        await asyncio.wait([sender], timeout=2.0)
-        sender.cancel()
-        live.sockets.discard(ws)
-        live.games.pop(number, None)
+        await asyncio.shield(_spawn(live, _after_connection(live, game, ws, sender)))
     return ws
+
+
+async def _after_connection(live: LiveState, game: LiveGame, ws: web.WebSocketResponse,
+                            sender: asyncio.Task) -> None:
+    if game.ticker is not None:
+        await asyncio.wait([game.ticker])   # it notices the end within one tick, then finishes the game
+    await _finish(live, game)
+    await asyncio.wait([sender], timeout=2.0)
+    sender.cancel()
+    live.sockets.discard(ws)
+    live.games.pop(game.number, None)
+
+
+def _spawn(live: LiveState, coro) -> asyncio.Task:
+    """A task the app keeps a reference to (the loop only holds weak ones) until it is done."""
+    task = asyncio.ensure_future(coro)
+    live.tasks.add(task)
+    task.add_done_callback(live.tasks.discard)
+    return task
 
 
 async def index(request: web.Request) -> web.FileResponse:
@@ -290,9 +312,15 @@ async def games(request: web.Request) -> web.Response:
     return web.json_response({"running": running, "finished": list(live.summaries)})
 
 
-async def _close_sockets(app: web.Application) -> None:
-    for ws in list(app[STATE].sockets):
+async def _shutdown(app: web.Application) -> None:
+    """End every game (so each is summarised) and close its page before the loop stops."""
+    live = app[STATE]
+    for game in list(live.games.values()):
+        game.session.end("closed")
+    for ws in list(live.sockets):
         await ws.close(code=1001, message=b"server shutting down")
+    if live.tasks:
+        await asyncio.wait(list(live.tasks), timeout=3.0)
 
 
 def create_app(config: ServerConfig, factory: PartnerFactory | None = None) -> web.Application:
@@ -307,7 +335,7 @@ def create_app(config: ServerConfig, factory: PartnerFactory | None = None) -> w
     app.router.add_get("/ws", websocket)
     app.router.add_get("/api/games", games)
     app.router.add_static("/static/", STATIC)
-    app.on_shutdown.append(_close_sockets)
+    app.on_shutdown.append(_shutdown)
     return app
 
 

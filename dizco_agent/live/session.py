@@ -14,6 +14,7 @@ a *slow tick* (the measure of "a tick waited on the agent", which should stay 0)
 """
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -171,6 +172,15 @@ class GameConfig:
             raise ValueError(f"horizon must be positive, got {self.horizon}")
 
 
+@functools.lru_cache(maxsize=None)
+def _warm_up(layout: str, obs_type: str) -> None:
+    """Step a throwaway kitchen once: the first step compiles and builds tables (~0.3-0.8 s), which
+    must not happen inside the first tick of a game, where it would stall every game."""
+    env = parallel_env(layout, horizon=2, obs_type=obs_type)
+    env.reset(seed=0)
+    env.step({a: STAY for a in AGENTS})
+
+
 def _item(o: dict | None) -> dict | None:
     """A held or placed object as the page draws it."""
     if o is None:
@@ -209,6 +219,8 @@ class GameSession:
 
     # -- the game --------------------------------------------------------------------------
     def start(self) -> dict[str, Any]:
+        """Reset the kitchen and the agent; slow the first time per layout (call it off the loop)."""
+        _warm_up(self.config.layout, self.seat.obs_type.value)
         options = {"state": self.config.start_state} if self.config.start_state is not None else None
         self._obs, _ = self.env.reset(seed=self.config.seed, options=options)
         self.seat.reset()

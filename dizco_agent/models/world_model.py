@@ -3,10 +3,21 @@
 A future is H = 32 frames of the 20 dynamic lossless channels (the 6 static map channels are
 fixed per layout and copied in by ``decode_planes``). Each frame is flattened (20 x W x Hg =
 800 numbers on Counter Circuit, 600 on Multi-Strategy) and linearly embedded; a FiLM
-temporal U-Net denoises the sequence of frame embeddings and a pointwise head maps back to
+temporal U-Net denoises the sequence of frame embeddings and a per-step head maps back to
 800 per frame. The per-step ego action embedding is concatenated to the frame embedding (the
 action at step k is aligned with the frame it produces, s_{t+k+1}); the current state and the
 partner identity enter through the FiLM vector together with the noise level.
+
+Two choices make this cheap design accurate (overfit check on synthetic walks: wrong cells
+per sampled frame 21 -> 3 after 300 steps, -> 0.7 after 1,000):
+
+- Diffusion runs on the *change* from the current state, x - s_t (normalised, s_t's dynamic
+  planes broadcast over H): most planes persist over 32 steps, so the target is sparse and
+  near zero-mean, and the network only has to produce what moves. ``sample`` adds s_t back.
+- The 800 -> ``frame_embed`` bottleneck hides most of the per-element noise from the network,
+  so it could never cancel it and samples kept ~0.25 sigma_data of noise. A per-channel gain
+  on the noisy input, predicted from the FiLM vector, lets the network learn its own c_skip
+  per channel and noise level - down to zero where the conditions pin the future down.
 
 Classifier-free guidance (paper eq. 2-3): the action plan (as a whole) and the partner id are
 each dropped with ``cond_dropout`` during training - a dropped plan is the learned null action
@@ -17,7 +28,7 @@ Shape glossary (B = batch, e.g. I x J imagined futures; H = horizon; C_dyn = 20;
 
 - state     (B, W, Hg, 26)           current lossless planes, ego first, raw integers
 - future    (B, H, C_dyn, W, Hg)     raw dynamic planes of s_{t+1..t+H} (the dataset's layout)
-- x         (B, H, C_dyn, W, Hg)     normalised future, the diffusion sample space (~[-1, 1])
+- x         (B, H, C_dyn, W, Hg)     normalised future (~[-1, 1]); the sampler works on x - s_t
 - actions   (B, H) int in 0..5       ego plan; 6 (``NULL_ACTION``) = dropped
 - partner   (B,) int                 in [0, num_partners); num_partners = dropped
 - decoded   (B, H, W, Hg, 26)        integer-valued planes with the static channels inserted
@@ -72,6 +83,9 @@ class WorldModel(nn.Module):
         self.noise_embed = NoiseEmbedding(cfg.cond_dim)
         self.unet = TemporalUNet(cfg.frame_embed + cfg.action_embed, frame_dim, cfg.cond_dim,
                                  cfg.base_channels, tuple(cfg.channel_mults), cfg.blocks_per_level)
+        self.input_gain = nn.Linear(cfg.cond_dim, len(self.dynamic))     # starts at 0: plain EDM
+        nn.init.zeros_(self.input_gain.weight)
+        nn.init.zeros_(self.input_gain.bias)
 
     @property
     def device(self) -> torch.device:
@@ -90,6 +104,11 @@ class WorldModel(nn.Module):
 
     def normalize_future(self, future: Tensor) -> Tensor:
         return self.normalizer.normalize(future, self.dynamic, channel_dim=2)
+
+    def current_frame(self, state: Tensor) -> Tensor:
+        """(B, W, Hg, 26) raw -> (B, 1, C_dyn, W, Hg): s_t's normalised dynamic planes, the origin of x."""
+        s = self.normalizer.normalize(_tensor(state, torch.float32, self.device))[..., self.dynamic]
+        return s.permute(0, 3, 1, 2).unsqueeze(1)
 
     def decode_planes(self, x: Tensor) -> Tensor:
         """x (B, H, C_dyn, W, Hg) normalised -> (B, H, W, Hg, 26) rounded, clamped, static inserted."""
@@ -122,13 +141,15 @@ class WorldModel(nn.Module):
         return Condition({"ctx": state_embedding + self.partner_embed(partner), "act": self.action_embed(actions)})
 
     def net(self, x_in: Tensor, c_noise: Tensor, cond: Condition) -> Tensor:
-        """The raw EDM network F: (B, H, C_dyn, W, Hg) -> same shape."""
+        """The raw EDM network F on the change x - s_t: (B, H, C_dyn, W, Hg) -> same shape."""
         b, h = x_in.shape[:2]
         tokens = torch.cat([self.frame_in(x_in.reshape(b, h, -1)), cond["act"]], dim=-1)
         emb = self.noise_embed(c_noise) + cond["ctx"]
-        return self.unet(tokens, emb).view(b, h, *self.frame_shape)
+        gain = self.input_gain(emb).view(b, 1, -1, 1, 1)
+        return torch.addcmul(self.unet(tokens, emb).view(b, h, *self.frame_shape), gain, x_in)
 
     def denoise(self, x: Tensor, sigma: Tensor, cond: Condition) -> Tensor:
+        """D(x; sigma) on the change x - s_t (what the sampler integrates)."""
         return self.edm.denoise(self.net, x, sigma, cond)
 
     def loss(self, batch: Mapping[str, Tensor]) -> Tensor:
@@ -136,8 +157,9 @@ class WorldModel(nn.Module):
         dev = self.device
         actions = drop_ids(batch["ego_actions"].to(dev).long(), self.cfg.cond_dropout, NULL_ACTION)
         partner = drop_ids(batch["partner_id"].to(dev).long(), self.cfg.cond_dropout, self.cfg.num_partners)
-        cond = self.condition(batch["state"].to(dev), actions, partner)
-        return self.edm.loss(self.net, self.normalize_future(batch["future"].to(dev)), cond)
+        state = batch["state"].to(dev)
+        cond = self.condition(state, actions, partner)
+        return self.edm.loss(self.net, self.normalize_future(batch["future"].to(dev)) - self.current_frame(state), cond)
 
     # ------------------------------------------------------------ sampling
 
@@ -170,7 +192,8 @@ class WorldModel(nn.Module):
         conds = [variant(None)] + [variant(n) for n in names]
         weights = [float(guidance[n]) for n in names] if guidance else []
         shape = (state.shape[0], self.cfg.horizon, *self.frame_shape)
-        return sample(lambda x, s: guided(self.denoise, x, s, conds, weights), shape, sampler_cfg, generator, dev)
+        change = sample(lambda x, s: guided(self.denoise, x, s, conds, weights), shape, sampler_cfg, generator, dev)
+        return self.current_frame(state) + change
 
     @torch.no_grad()
     def probe_sample(self) -> Tensor:

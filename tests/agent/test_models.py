@@ -119,7 +119,7 @@ def test_world_model_shapes(layout):
     assert x.shape == (4, H, len(DYNAMIC_CHANNELS), w, h)
     planes = wm.decode_planes(x)
     assert planes.shape == (4, H, w, h, 26)
-    static = torch.from_numpy(base_planes(load_layout(layout)).reshape(w, h, 26))[..., STATIC]
+    static = torch.from_numpy(base_planes(load_layout(layout)).reshape(w, h, 26).copy())[..., STATIC]
     assert torch.equal(planes[..., STATIC], static.expand_as(planes[..., STATIC]))
     assert torch.equal(planes, planes.round())
     assert (planes[..., 20] >= 0).all() and (planes[..., 20] <= 20).all()
@@ -196,8 +196,6 @@ def test_world_model_guidance_variants_are_the_named_drops():
     state = wm.static_planes.expand(2, 8, 5, 26)
     acts, partner = torch.randint(0, 6, (2, H)), torch.tensor([1, 2])
     x, sigma = torch.randn(2, H, 20, 8, 5), torch.full((2,), 0.7)
-    d = {key: wm.denoise(x, sigma, wm.condition(state, a, p)) for key, (a, p) in
-         {"ap": (acts, partner), "a": (acts, None), "p": (None, partner), "u": (None, None)}.items()}
     cfg = SamplerConfig(steps=1, sigma_max=0.7, sigma_min=0.7)   # one Euler step to 0 returns D itself
     g = lambda: torch.Generator().manual_seed(0)
     x0 = sample(lambda xx, s: xx, x.shape, cfg, g())          # the noise sample() starts from
@@ -206,10 +204,12 @@ def test_world_model_guidance_variants_are_the_named_drops():
     d_x0 = {k: wm.denoise(x0, sigma, wm.condition(state, *ap)) for k, ap in
             {"a": (acts, None), "p": (None, partner), "u": (None, None)}.items()}
     expected = d_x0["u"] + 1.5 * (d_x0["a"] - d_x0["u"]) + 0.5 * (d_x0["p"] - d_x0["u"])
-    torch.testing.assert_close(composed, expected, atol=1e-5, rtol=1e-4)
+    origin = wm.current_frame(state)                          # samples are s_t + the denoised change
+    torch.testing.assert_close(composed, origin + expected, atol=1e-5, rtol=1e-4)
     plain = wm.sample(state, acts, partner, cfg, None, g())
-    torch.testing.assert_close(plain, wm.denoise(x0, sigma, wm.condition(state, acts, partner)), atol=1e-5, rtol=1e-4)
-    assert not torch.allclose(d["ap"], d["u"])                # the conditions do change the output
+    torch.testing.assert_close(plain, origin + wm.denoise(x0, sigma, wm.condition(state, acts, partner)),
+                               atol=1e-5, rtol=1e-4)
+    assert not torch.allclose(d_x0["a"], d_x0["u"])            # the conditions do change the output
     with pytest.raises(ValueError, match="unknown guidance"):
         wm.sample(state, acts, partner, cfg, {"reward": 1.0})
 
@@ -266,13 +266,35 @@ def test_edm_preconditioning_is_unit_variance():
 QUIET = TrainConfig(progress=False, warmup_steps=10, log_every=20, checkpoint_every=10_000)
 
 
+def _denoising_error(wm: WorldModel, batch, sigma: float = 1.0) -> float:
+    """Mean squared error of D(x0 + sigma n) against x0 on the training windows (fixed noise)."""
+    g = torch.Generator().manual_seed(1)
+    x0 = wm.normalize_future(batch["future"]) - wm.current_frame(batch["state"])
+    cond = wm.condition(batch["state"], batch["ego_actions"], batch["partner_id"])
+    with torch.no_grad():
+        noisy = x0 + sigma * torch.randn(x0.shape, generator=g)
+        return (wm.denoise(noisy, torch.full((x0.shape[0],), sigma), cond) - x0).pow(2).mean().item()
+
+
 def test_tiny_world_model_overfits(tmp_path):
+    """The EDM loss mixes all noise levels (at small sigma it stays high until x0 is known to
+    within sigma), so the check uses the denoising error at sigma = 1 and sampled frames."""
     ds = SyntheticWindows("counter_circuit", 4)
-    cfg = tiny_wm(train_steps=300, batch_size=8, cond_dropout=0.0)
+    batch = _batch(ds, 4)
+    cfg = tiny_wm(train_steps=400, batch_size=8, lr=3e-3, cond_dropout=0.0)
+    torch.manual_seed(cfg.seed)
+    untrained = WorldModel(cfg)
+    untrained.fit_normalizer(batch)
     wm = train("world_model", cfg, ds, tmp_path, QUIET)
+    before, after = _denoising_error(untrained, batch), _denoising_error(wm, batch)
+    assert after < before / 5, (before, after)
     losses = json.loads(latest_checkpoint(tmp_path).with_suffix(".json").read_text())["losses"]
-    first, last = losses[0][1], min(v for _, v in losses[-3:])
-    assert last < first / 8, losses
+    assert losses[-1][1] < losses[0][1] / 2.5, losses
+    planes = wm.decode_planes(wm.sample(batch["state"], batch["ego_actions"], batch["partner_id"],
+                                        SamplerConfig(), generator=torch.Generator().manual_seed(0)))
+    truth = batch["future"].permute(0, 1, 3, 4, 2)
+    wrong_cells = (planes[..., list(DYNAMIC_CHANNELS)] != truth).any(-1).sum((-1, -2)).float().mean()
+    assert wrong_cells < 6, wrong_cells                          # of 40 cells per frame; untrained ~20
     assert (tmp_path / "loss.png").stat().st_size > 1000
 
 

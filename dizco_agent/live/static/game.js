@@ -214,12 +214,15 @@
     if (!h) return;
     const { grid, width, height, cook_time: cookTime } = h.layout;
     const dpr = window.devicePixelRatio || 1;
-    if (canvas.width !== width * T * dpr) { canvas.width = width * T * dpr; canvas.height = height * T * dpr; }
+    if (canvas.width !== width * T * dpr) {
+      canvas.width = width * T * dpr; canvas.height = height * T * dpr;
+      canvas.style.aspectRatio = `${width} / ${height}`;
+    }
     ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
-    const soups = {};
-    (f ? f.objects : []).forEach((o) => { soups[o.pos.join(",")] = o; });
+    const objs = {};
+    (f ? f.objects : []).forEach((o) => { objs[o.pos.join(",")] = o; });
     for (let y = 0; y < height; y++) for (let x = 0; x < width; x++) {
-      const c = grid[y][x], here = soups[`${x},${y}`];
+      const c = grid[y][x], here = objs[`${x},${y}`];
       tile(x, y, () => {
         if (c === " ") { rect(0, 0, 1, 1, C.grout); rect(0.03, 0.03, 1, 1, C.floor[(x + y) % 2]); }
         else if (c === "X") counter();
@@ -241,14 +244,18 @@
     if (!f || !h) return;
     $("score").textContent = f.score;
     $("soups").textContent = f.soups;
-    $("time").textContent = `${Math.ceil(f.time_left / h.fps)} s`;
+    const secs = Math.ceil(f.time_left / h.fps);
+    $("time").textContent = `${Math.floor(secs / 60)}:${String(secs % 60).padStart(2, "0")}`;
+    $("time").dataset.steps = f.time_left;
     $("plan").textContent = f.plan && f.plan.length ? f.plan.map((a) => ARROWS[a]).join(" ") : "–";
     $("status").textContent = `step ${f.t} / ${h.horizon} · ${h.fps} steps/s · game ${h.game}`;
   }
 
   function showSummary(s) {
     const a = s.agent || {}, ms = (v) => (v === undefined ? "–" : `${Number(v).toFixed(1)} ms`);
+    const how = a.kind === "runtime" ? "planner behind the action queue" : "policy called in the tick";
     const rows = [["Score", s.score], ["Soups delivered", s.soups], ["Steps", `${s.steps} / ${s.horizon}`],
+      ["Agent", how],
       ["Agent queue underruns", a.underruns ?? "–"], ["Plans made", a.plans ?? "–"],
       ["Planning latency (median)", ms(a.latency_median_ms)], ["Planning latency (p95)", ms(a.latency_p95_ms)],
       ["Ticks that waited on the agent", s.slow_ticks], ["Agent errors (fell back to STAY)", a.errors ?? 0]];
@@ -296,7 +303,9 @@
     if (!(e.key in KEYS) && e.key !== "Enter") return;
     e.preventDefault();
     if (live.status === "ready" && (e.key === " " || e.key === "Enter")) start();
-    else if (live.status === "playing" && e.key in KEYS) send({ type: "action", action: KEYS[e.key] });
+    else if ((live.status === "playing" || live.status === "starting") && e.key in KEYS) {
+      send({ type: "action", action: KEYS[e.key] });
+    }
     else if (live.status === "ended" && e.key === "Enter") location.reload();
   });
   $("start").addEventListener("click", start);

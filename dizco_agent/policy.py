@@ -1,0 +1,214 @@
+"""``DizcoPolicy``: the DiZCo agent behind the common policy interface.
+
+    from dizco_agent import DizcoPolicy
+    agent = DizcoPolicy.from_pretrained("counter_circuit", agent="player_0", num_candidates=10)
+    action = agent.act(lossless_observation)          # in any PettingZoo loop, any partner
+
+From observations alone: each lossless observation (ego first) is decoded into the real
+symbolic state (the ego becomes seat 0), which inverse dynamics and partner inference need.
+The agent keeps a short history for the proposer, counts its own steps (the timestep is not in
+the observation), infers the partner's last action from consecutive states, and plans through
+``AgentRuntime`` (asynchronous by default, synchronous for offline evaluation).
+
+Partner conditioning (``PlannerConfig.partner_mode``): ``unconditional`` (the dropped id),
+``infer`` (a posterior over training partners from recent history; each of the J simulations
+is conditioned on an id drawn from the posterior's top-k), ``oracle`` (a given true id).
+
+Shapes: see ``dizco_agent.config``.
+"""
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from baselines.policy import PolicyBase
+from dizco_envs.overcooked.decode import decode_lossless_checked
+from dizco_envs.overcooked.layouts import load_layout
+from dizco_envs.overcooked.observations import ObsType
+from dizco_envs.overcooked_v0 import AGENTS
+
+from .config import PlannerConfig, RuntimeConfig
+from .dataset import dynamic_planes
+from .planning.inverse_dynamics import InverseDynamics
+from .planning.reward import PlaneReward
+from .planning.search import PartnerCondition, search
+from .runtime import AgentRuntime
+
+CHECKPOINTS = Path(__file__).resolve().parent / "checkpoints"
+PARTNER_MODES = ("unconditional", "infer", "oracle")
+
+
+def pick_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+class LearnedProposer:
+    """The action proposer A as a search ``Proposer``."""
+
+    def __init__(self, model, cfg: PlannerConfig):
+        self.model, self.cfg = model, cfg
+
+    def propose(self, history: np.ndarray, reward_to_go: float, n: int, seed: int) -> np.ndarray:
+        g = torch.Generator(device=self.model.device).manual_seed(seed)
+        plans = self.model.sample(history[None].astype(np.float32), rtg=[reward_to_go], n_samples=n,
+                                  sampler_cfg=self.cfg.sampler, guidance=self.cfg.proposer_guidance, generator=g)
+        return plans.cpu().numpy()[:, : self.cfg.horizon]
+
+
+class LearnedImaginer:
+    """The world model G as a search ``Imaginer``: all I x J futures in one batched sample."""
+
+    def __init__(self, model, cfg: PlannerConfig):
+        self.model, self.cfg = model, cfg
+        self.dropped = int(model.cfg.num_partners)
+
+    def partner_ids(self, partner: PartnerCondition, count: int, rng: np.random.Generator) -> np.ndarray:
+        if not partner.ids:
+            return np.full(count, self.dropped, np.int64)
+        w = np.asarray(partner.weights, float)
+        return np.asarray(partner.ids, np.int64)[rng.choice(len(w), size=count, p=w / w.sum())]
+
+    def imagine(self, state: np.ndarray, plans: np.ndarray, partner: PartnerCondition, sims: int,
+                seed: int) -> np.ndarray:
+        i_n = plans.shape[0]
+        rng = np.random.default_rng(seed)
+        states = np.repeat(state[None].astype(np.float32), i_n * sims, axis=0)
+        actions = np.repeat(plans, sims, axis=0)
+        ids = self.partner_ids(partner, i_n * sims, rng)
+        guidance = {"actions": self.cfg.world_guidance}
+        if partner.ids:
+            guidance["partner"] = self.cfg.world_guidance
+        g = torch.Generator(device=self.model.device).manual_seed(seed)
+        x = self.model.sample(states, actions, ids, sampler_cfg=self.cfg.sampler, guidance=guidance, generator=g)
+        planes = self.model.decode_planes(x).cpu().numpy()           # (B, H, W, Hg, 26)
+        return dynamic_planes(planes).reshape(i_n, sims, *planes.shape[1:2], 20, *planes.shape[2:4])
+
+
+class DizcoPolicy(PolicyBase):
+    """Plans with the diffusion world model and proposer; acts through the action queue."""
+
+    obs_type = ObsType.LOSSLESS
+    stateless = False
+    name = "dizco"
+
+    def __init__(self, layout: str, world_model, proposer, planner: PlannerConfig = PlannerConfig(),
+                 runtime: RuntimeConfig = RuntimeConfig(), agent: str = "player_0", horizon: int = 400,
+                 partner_inference=None, oracle_partner: int | None = None):
+        if agent not in AGENTS:
+            raise ValueError(f"unknown agent {agent!r}; agents are {', '.join(AGENTS)}")
+        if planner.partner_mode not in PARTNER_MODES:
+            raise ValueError(f"unknown partner_mode {planner.partner_mode!r}; valid: {', '.join(PARTNER_MODES)}")
+        if planner.plan_steps > planner.horizon:
+            raise ValueError(f"plan_steps {planner.plan_steps} exceeds the horizon {planner.horizon}")
+        if planner.partner_mode == "oracle" and oracle_partner is None:
+            raise ValueError("partner_mode 'oracle' needs oracle_partner (a training partner id)")
+        self.layout = load_layout(layout)
+        self.obs_shape = (self.layout.width, self.layout.height, 26)
+        self.agent, self.horizon = agent, horizon
+        self.planner_cfg, self.runtime_cfg = planner, runtime
+        self.proposer = LearnedProposer(proposer, planner) if proposer is not None else None
+        self.imaginer = LearnedImaginer(world_model, planner) if world_model is not None else None
+        self.reward = PlaneReward(self.layout)
+        self.inverse = InverseDynamics(self.layout, horizon)
+        self.partner_inference = partner_inference
+        self.oracle_partner = oracle_partner
+        self.history_len = getattr(getattr(proposer, "cfg", None), "history", 4) + 1
+        self.runtime = AgentRuntime(self._plan, runtime)
+        self._plans = 0
+        self.reset()
+
+    # -- construction from the shipped models -------------------------------------------------
+    @classmethod
+    def from_pretrained(cls, layout: str, agent: str = "player_0", root: Path | None = None,
+                        **overrides: Any) -> "DizcoPolicy":
+        """The shipped world model and proposer for ``layout``; ``overrides`` set PlannerConfig /
+        RuntimeConfig fields (e.g. ``num_candidates=10, sims_per_candidate=5, synchronous=True``)."""
+        from .train import load_model
+        planner_fields = {f.name for f in fields(PlannerConfig)}
+        runtime_fields = {f.name for f in fields(RuntimeConfig)}
+        unknown = set(overrides) - planner_fields - runtime_fields - {"oracle_partner"}
+        if unknown:
+            raise ValueError(f"unknown DiZCo setting(s) {sorted(unknown)}; planner: {sorted(planner_fields)}, "
+                             f"runtime: {sorted(runtime_fields)}")
+        planner = replace(PlannerConfig(), **{k: v for k, v in overrides.items() if k in planner_fields})
+        runtime = replace(RuntimeConfig(), **{k: v for k, v in overrides.items() if k in runtime_fields})
+        folder = (root or CHECKPOINTS) / layout
+        device = str(pick_device(planner.device))
+        if not (folder / "world_model.json").exists():
+            raise FileNotFoundError(f"no shipped DiZCo models for layout {layout!r} (looked in {folder.name}/); "
+                                    f"train them with: dizco data dizco --layout {layout} && "
+                                    f"python -m dizco_agent.train --layout {layout}")
+        world, _ = load_model(folder / "world_model", kind="world_model", layout=layout, device=device)
+        proposer, _ = load_model(folder / "proposer", kind="proposer", layout=layout, device=device)
+        inference = None
+        if planner.partner_mode == "infer":
+            from .planning.partner_inference import PartnerInference
+            inference = PartnerInference(layout)
+        return cls(layout, world, proposer, planner, runtime, agent=agent, partner_inference=inference,
+                   oracle_partner=overrides.get("oracle_partner"))
+
+    # -- the policy interface -------------------------------------------------------------------
+    def seed(self, seed: int) -> None:
+        self.planner_cfg = replace(self.planner_cfg, seed=seed)
+
+    def reset(self) -> None:
+        self.runtime.reset()
+        self._history: deque[np.ndarray] = deque(maxlen=self.history_len)
+        self._state = None
+        self._t = 0
+        if self.partner_inference is not None:
+            self.partner_inference.reset()
+
+    def act(self, observation: np.ndarray) -> int:
+        obs = self._check(observation, batched=False)
+        decoded = decode_lossless_checked(self.layout, obs[None], timestep=self._t)
+        if not decoded.valid[0]:
+            raise ValueError(f"DizcoPolicy: the observation is not a valid kitchen: {decoded.reasons[0]}")
+        state = decoded.state
+        if self._state is not None and self.partner_inference is not None:
+            self.partner_inference.update_transition(self._state, state, ego_seat=0)
+        self._state = state
+        if not self._history:
+            self._history.extend([obs] * self.history_len)   # an episode start repeats the first state
+        self._history.append(obs)
+        context = (state, np.stack(self._history), self._t)
+        self._t += 1
+        return self.runtime.act(context)
+
+    def act_batch(self, observations: np.ndarray) -> np.ndarray:
+        obs = self._check(observations, batched=True)
+        if len(obs) != 1:
+            raise ValueError("DizcoPolicy plays one kitchen per instance; use one instance per kitchen")
+        return np.array([self.act(obs[0])])
+
+    def _partner_condition(self) -> PartnerCondition:
+        mode = self.planner_cfg.partner_mode
+        if mode == "oracle":
+            return PartnerCondition.single(self.oracle_partner)
+        if mode == "infer" and self.partner_inference is not None and self.partner_inference.num_observations:
+            ids, weights = self.partner_inference.mix()
+            return PartnerCondition(tuple(int(i) for i in ids), tuple(float(w) for w in weights))
+        return PartnerCondition.unconditional()
+
+    def _plan(self, context) -> np.ndarray:
+        state, history, t = context
+        cfg = self.planner_cfg
+        self._plans += 1
+        result = search(state, 0, history, self.proposer, self.imaginer, self.reward, self.inverse,
+                        cfg.num_candidates, cfg.sims_per_candidate, cfg.plan_steps,
+                        cfg.reward_to_go, self._partner_condition(), seed=cfg.seed * 100_003 + self._plans)
+        self.last_search = result
+        return result.actions
+
+    def planned(self) -> list[int]:
+        return self.runtime.planned()
+
+    def close(self) -> None:
+        self.runtime.close()
