@@ -6,6 +6,7 @@
     dizco train bc --all                     the BC policies and the held-out human proxy
     dizco train manifest --layout L          (re)write the training-population manifest
     dizco evaluate B [args]                  a benchmark: crossplay, env_speed, ... (python -m benchmarks.B)
+    dizco play --partner P [--record DIR]    play live in the browser with an agent
 
 Each subcommand forwards its remaining arguments to the module that owns the step, so
 ``dizco train family selfplay --help`` shows that module's own options.
@@ -43,6 +44,11 @@ def _manifest(rest: list[str]) -> int:
     return registry.main(rest + ["--write-manifest"])
 
 
+def _play(rest: list[str]) -> int:
+    from dizco_agent.live import cli as live_cli
+    return live_cli.main(rest)
+
+
 def _evaluate(args: argparse.Namespace) -> int:
     # Benchmarks are the top floor: launch them by module name, as `python -m` would.
     sys.argv = [f"benchmarks.{args.benchmark}", *args.rest]
@@ -72,10 +78,16 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("benchmark", help="crossplay, env_speed, ...")
     ev.add_argument("rest", nargs=argparse.REMAINDER)
     ev.set_defaults(func=_evaluate)
+    # Listed for --help only: main() hands `play ...` to the live-play CLI before parsing, since
+    # argparse's REMAINDER does not capture a subcommand's leading --options.
+    sub.add_parser("play", help="play Overcooked live in the browser with an agent (dizco play --help)")
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["play"]:
+        return _play(argv[1:])
     args = build_parser().parse_args(argv)
     return int(args.func(args) or 0)
 

@@ -390,14 +390,42 @@ def test_mixed_soups_cannot_be_recorded():
 
 # ----------------------------------------------------------------------------- partners and CLI
 def test_unshipped_dizco_is_an_error_listing_the_partners(capsys):
-    if partners._dizco_class() is not None:
-        pytest.skip("DizcoPolicy is shipped")
+    if partners._dizco_shipped("counter_circuit"):
+        pytest.skip("DiZCo's models are shipped for counter_circuit")
+    assert "dizco" not in partners.available_partners("counter_circuit")
     with pytest.raises(partners.PartnerUnavailable, match="human_proxy"):
         partners.load_partner("dizco", "counter_circuit", "player_1")
     assert cli.main(["--partner", "dizco"]) == 2
     err = capsys.readouterr().err
-    assert "not available" in err and "scripted_onion_first" in err
+    assert "'dizco' is not available" in err and "scripted_onion_first" in err
     assert cli.main(["--partner", "no_such_policy"]) == 2
+
+
+def test_dizco_is_loaded_as_a_planning_agent_behind_the_queue(monkeypatch):
+    """With DizcoPolicy's models in place, ``dizco`` is that policy, seated behind its runtime."""
+    class FakeDizco:
+        name, obs_type = "dizco", "lossless"
+
+        def __init__(self, agent):
+            self.agent, self.seeded = agent, None
+            self.runtime = AgentRuntime(lambda ctx: [2, 2, 2])
+
+        @classmethod
+        def from_pretrained(cls, layout, agent="player_0"):
+            return cls(agent)
+
+        def seed(self, seed):
+            self.seeded = seed
+
+        def act(self, obs):
+            return self.runtime.act(obs)
+
+    monkeypatch.setattr(partners, "_dizco_class", lambda: FakeDizco)
+    monkeypatch.setattr(partners, "_dizco_shipped", lambda layout: True)
+    policy = partners.load_partner("dizco", "counter_circuit", "player_1", seed=7)
+    assert policy.agent == "player_1" and policy.seeded == 7
+    assert isinstance(make_seat(policy), RuntimeSeat)
+    assert partners.available_partners("counter_circuit")[0] == "dizco"
 
 
 def test_cli_builds_the_server_from_its_flags(monkeypatch):
