@@ -6,7 +6,7 @@
 3. Each imagined trajectory is scored by R(s, s') summed over consecutive frames
    (``PlaneReward``: deliveries, plus an optional documented shaping term).
 4. The best of all I x J trajectories is grounded into real actions by inverse dynamics,
-   chained along it from the REAL current state; the first ``plan_steps`` actions are returned.
+   chained along its first ``plan_steps`` frames from the REAL current state.
 
 Ties (often: no imagined delivery within H steps) are broken by the mean return of the plan
 over its J futures, then by the proposer's order, so that a plan that delivers in most
@@ -56,7 +56,7 @@ class Imaginer(Protocol):
 class SearchResult:
     actions: np.ndarray      # (plan_steps,) grounded ego actions to execute
     plan: np.ndarray         # (H,) the chosen candidate as proposed
-    grounded: np.ndarray     # (H,) the whole grounded plan
+    grounded: np.ndarray     # (plan_steps,) the grounded prefix (same as ``actions``)
     returns: np.ndarray      # (I, J) imagined return of every trajectory
     best: tuple[int, int]    # (i, j) of the chosen trajectory
     plans: np.ndarray        # (I, H) all candidates
@@ -86,6 +86,7 @@ def search(state: EngineState, ego_seat: int, history: np.ndarray, proposer: Pro
     s0 = np.repeat(history[-1][None], i_n * j_n, axis=0)
     returns = reward.trajectory_return(s0, futures.reshape(i_n * j_n, *futures.shape[2:])).reshape(i_n, j_n)
     i, j = choose(returns)
-    grounded = inverse.ground_plan(state, futures[i, j], ego_seat)
-    return SearchResult(actions=grounded.ego_actions[:plan_steps].copy(), plan=plans[i],
-                        grounded=grounded.ego_actions, returns=returns, best=(i, j), plans=plans)
+    # Only the executed prefix is grounded: the rest of the plan is never played.
+    grounded = inverse.ground_plan(state, futures[i, j, :plan_steps], ego_seat)
+    return SearchResult(actions=grounded.ego_actions.copy(), plan=plans[i], grounded=grounded.ego_actions,
+                        returns=returns, best=(i, j), plans=plans)
