@@ -35,6 +35,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Callable
 
+import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 from torch import nn
@@ -112,12 +113,13 @@ def _write_json(path: Path, obj: dict[str, Any]) -> None:
     _atomic_write(path, lambda p: Path(p).write_text(text))
 
 
-def get_batch(dataset, indices: torch.Tensor) -> dict[str, torch.Tensor]:
+def get_batch(dataset, indices: torch.Tensor) -> dict[str, Any]:
+    """The windows at ``indices`` stacked into tensors (non-array fields are passed through)."""
     if hasattr(dataset, "get_batch"):
         batch = dataset.get_batch(indices.numpy())
     else:
         batch = default_collate([dataset[int(i)] for i in indices])
-    return {k: torch.as_tensor(v) for k, v in batch.items()}
+    return {k: torch.as_tensor(v) if isinstance(v, (torch.Tensor, np.ndarray)) else v for k, v in batch.items()}
 
 
 def _step_seed(seed: int, step: int) -> int:
@@ -188,7 +190,9 @@ def train(kind: str, model_cfg: ModelConfig, dataset, run_dir: str | Path, loop:
     ckpt = latest_checkpoint(run_dir)
     if ckpt is not None:
         meta = json.loads(ckpt.with_suffix(".json").read_text())
-        if meta.get("kind") != kind or meta.get("config") != json.loads(json.dumps(asdict(model_cfg))):
+        # train_steps may grow between calls (extend a run); anything else changes the run itself.
+        same = lambda c: {k: v for k, v in c.items() if k != "train_steps"}
+        if meta.get("kind") != kind or same(meta.get("config", {})) != same(json.loads(json.dumps(asdict(model_cfg)))):
             raise CheckpointError(f"{ckpt.name} in {run_dir} was made for another model (kind "
                                   f"{meta.get('kind')!r}, config {meta.get('config')}); use a new run_dir")
         tensors = load_file(str(ckpt.with_suffix(".safetensors")), device=str(device))
@@ -199,7 +203,7 @@ def train(kind: str, model_cfg: ModelConfig, dataset, run_dir: str | Path, loop:
     elif hasattr(model, "fit_normalizer"):
         g = torch.Generator().manual_seed(model_cfg.seed)
         idx = torch.randperm(len(dataset), generator=g)[:loop.normalizer_windows]
-        model.fit_normalizer({k: v.to(device) for k, v in get_batch(dataset, idx).items()})
+        model.fit_normalizer(get_batch(dataset, chunk) for chunk in idx.split(256))
         ema.load_state_dict(model.state_dict())
 
     from tqdm import tqdm
@@ -282,10 +286,14 @@ def load_model(path_stem: str | Path, kind: str | None = None, layout: str | Non
     except (json.JSONDecodeError, KeyError, TypeError) as e:
         raise CheckpointError(f"model {path_stem.name!r}: unreadable metadata ({e!r})") from None
     if meta.get("format_version") != FORMAT_VERSION:
-        raise CheckpointError(f"model {path_stem.name!r} has format {meta.get('format_version')}, expected {FORMAT_VERSION}")
+        raise CheckpointError(f"model {path_stem.name!r} has format {meta.get('format_version')}, "
+                              f"expected {FORMAT_VERSION}")
     if file_kind not in KINDS or (kind is not None and file_kind != kind):
         raise CheckpointError(f"model {path_stem.name!r} is a {file_kind!r}, not a {kind!r}")
-    cfg = config_from_dict(KINDS[file_kind][0], raw_cfg)
+    try:
+        cfg = config_from_dict(KINDS[file_kind][0], raw_cfg)
+    except (TypeError, AttributeError) as e:
+        raise CheckpointError(f"model {path_stem.name!r}: unreadable config ({e})") from None
     if layout is not None and cfg.layout != layout:
         raise CheckpointError(f"model {path_stem.name!r} was trained on layout {cfg.layout!r}, not {layout!r}")
     grid = load_layout(cfg.layout)
@@ -301,5 +309,6 @@ def load_model(path_stem: str | Path, kind: str | None = None, layout: str | Non
         state = load_file(str(weights_path))
         model.load_state_dict({k: v.float() for k, v in state.items()})
     except Exception as e:   # safetensors and load_state_dict raise several types on damage
-        raise CheckpointError(f"model {path_stem.name!r}: weights are corrupt or do not match its config ({e})") from None
+        raise CheckpointError(f"model {path_stem.name!r}: weights are corrupt or do not match "
+                              f"its config ({e})") from None
     return model.to(device).eval().requires_grad_(False), meta

@@ -113,7 +113,8 @@ def guided(denoise_fn: DenoiseFn, x: Tensor, sigma: Tensor, conds: Sequence[Cond
     variants they do not need (no condition, or one condition at weight 1).
     """
     if len(weights) != len(conds) - 1:
-        raise ValueError(f"guided: {len(conds)} variants (uncond first) need {len(conds) - 1} weights, got {len(weights)}")
+        raise ValueError(f"guided: {len(conds)} variants (uncond first) need {len(conds) - 1} weights, "
+                         f"got {len(weights)}")
     sigma = torch.as_tensor(sigma, dtype=x.dtype, device=x.device).expand(x.shape[0])
     if len(conds) == 1 or all(w == 0 for w in weights):
         return denoise_fn(x, sigma, conds[0])

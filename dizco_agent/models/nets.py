@@ -67,13 +67,10 @@ class Normalizer(nn.Module):
         self.register_buffer("hi", torch.ones(num_channels))
 
     @torch.no_grad()
-    def fit(self, planes: Tensor) -> None:
-        """planes (..., C) channel-last. A channel that never varies keeps a range of width 1."""
-        flat = planes.reshape(-1, planes.shape[-1]).float()
-        lo = flat.min(0).values
-        hi = torch.maximum(flat.max(0).values, lo + 1)
+    def set_range(self, lo: Tensor, hi: Tensor) -> None:
+        """Per-channel data range (C,) seen in training; a constant channel keeps a width of 1."""
         self.lo.copy_(lo)
-        self.hi.copy_(hi)
+        self.hi.copy_(torch.maximum(hi, lo + 1))
 
     def _affine(self, channels: slice | list[int] | None, shape: tuple[int, ...]) -> tuple[Tensor, Tensor]:
         lo, hi = (self.lo, self.hi) if channels is None else (self.lo[channels], self.hi[channels])
@@ -198,7 +195,8 @@ class TemporalUNet(nn.Module):
         self.upsample = nn.ModuleList()
         for i in reversed(range(self.levels)):
             ch = chans[i]
-            self.up.append(nn.ModuleList(FiLMResBlock1d(prev + ch if b == 0 else ch, ch, cond_dim) for b in range(blocks)))
+            self.up.append(nn.ModuleList(FiLMResBlock1d(prev + ch if b == 0 else ch, ch, cond_dim)
+                                         for b in range(blocks)))
             self.upsample.append(Upsample1d(ch) if i > 0 else nn.Identity())
             prev = ch
         self.out_norm = nn.GroupNorm(_groups(prev), prev)

@@ -17,7 +17,7 @@ Shape glossary (B = batch, n = samples per state, H = horizon, N = ``history``):
 """
 from __future__ import annotations
 
-from typing import Mapping
+from typing import Iterable, Mapping
 
 import numpy as np
 import torch
@@ -62,9 +62,14 @@ class ActionProposer(nn.Module):
         return self.normalizer.lo.device
 
     @torch.no_grad()
-    def fit_normalizer(self, batch: Mapping[str, Tensor]) -> None:
-        """Fit the per-channel ranges on a (large) batch of training windows (history)."""
-        self.normalizer.fit(batch["history"].float())
+    def fit_normalizer(self, batches: Iterable[Mapping[str, Tensor]]) -> None:
+        """Per-channel ranges of the history states in ``batches`` (chunks of training windows)."""
+        ranges = [(h.amin((0, 1, 2, 3)), h.amax((0, 1, 2, 3)))
+                  for h in (b["history"].to(self.device).float() for b in batches)]
+        if not ranges:
+            raise ValueError("fit_normalizer needs at least one batch")
+        lo, hi = (torch.stack(r).amin(0) if i == 0 else torch.stack(r).amax(0) for i, r in enumerate(zip(*ranges)))
+        self.normalizer.set_range(lo, hi)
 
     # ------------------------------------------------------------ the denoiser
 
@@ -98,7 +103,8 @@ class ActionProposer(nn.Module):
         actions = batch["ego_actions"].to(dev).long()
         x0 = nn.functional.one_hot(actions, NUM_ACTIONS).float() * 2 - 1
         hist = self.embed_history(batch["history"].to(dev))
-        rtg = self.embed_rtg(batch["rtg"].to(dev), actions.shape[0], drop_mask(actions.shape[0], self.cfg.cond_dropout, dev))
+        dropped = drop_mask(actions.shape[0], self.cfg.cond_dropout, dev)
+        rtg = self.embed_rtg(batch["rtg"].to(dev), actions.shape[0], dropped)
         return self.edm.loss(self.net, x0, Condition({"hist": hist, "rtg": rtg}))
 
     # ------------------------------------------------------------ sampling
@@ -120,7 +126,8 @@ class ActionProposer(nn.Module):
         else:
             conds, weights = [Condition({"hist": hist, "rtg": self.embed_rtg(None, total)}), cond], [float(guidance)]
         shape = (total, self.cfg.horizon, NUM_ACTIONS)
-        return sample(lambda x, s: guided(self.denoise, x, s, conds, weights), shape, sampler_cfg, generator, self.device)
+        denoise = lambda x, s: guided(self.denoise, x, s, conds, weights)   # noqa: E731
+        return sample(denoise, shape, sampler_cfg, generator, self.device)
 
     @torch.no_grad()
     def sample(self, history, rtg=None, n_samples: int = 1, sampler_cfg: SamplerConfig = SamplerConfig(),

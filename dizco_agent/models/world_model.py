@@ -35,7 +35,7 @@ Shape glossary (B = batch, e.g. I x J imagined futures; H = horizon; C_dyn = 20;
 """
 from __future__ import annotations
 
-from typing import Mapping
+from typing import Iterable, Mapping
 
 import numpy as np
 import torch
@@ -94,13 +94,18 @@ class WorldModel(nn.Module):
     # ------------------------------------------------------------ data normalisation
 
     @torch.no_grad()
-    def fit_normalizer(self, batch: Mapping[str, Tensor]) -> None:
-        """Fit the per-channel ranges on a (large) batch of training windows (state + future)."""
-        state = batch["state"].float()
-        future = batch["future"].float().permute(0, 1, 3, 4, 2)           # (B, H, W, Hg, C_dyn)
-        planes = self.static_planes.to(future.device).expand(*future.shape[:-1], NUM_CHANNELS).clone()
-        planes[..., self.dynamic] = future
-        self.normalizer.fit(torch.cat([state.reshape(-1, NUM_CHANNELS), planes.reshape(-1, NUM_CHANNELS)]))
+    def fit_normalizer(self, batches: Iterable[Mapping[str, Tensor]]) -> None:
+        """Per-channel ranges of the states and futures in ``batches`` (chunks of training windows)."""
+        lo = torch.full((NUM_CHANNELS,), float("inf"), device=self.device)
+        hi = torch.full((NUM_CHANNELS,), float("-inf"), device=self.device)
+        for batch in batches:
+            state, future = batch["state"].to(self.device).float(), batch["future"].to(self.device).float()
+            lo, hi = torch.minimum(lo, state.amin((0, 1, 2))), torch.maximum(hi, state.amax((0, 1, 2)))
+            lo[self.dynamic] = torch.minimum(lo[self.dynamic], future.amin((0, 1, 3, 4)))
+            hi[self.dynamic] = torch.maximum(hi[self.dynamic], future.amax((0, 1, 3, 4)))
+        if not torch.isfinite(lo).all():
+            raise ValueError("fit_normalizer needs at least one batch")
+        self.normalizer.set_range(lo, hi)
 
     def normalize_future(self, future: Tensor) -> Tensor:
         return self.normalizer.normalize(future, self.dynamic, channel_dim=2)
@@ -135,9 +140,10 @@ class WorldModel(nn.Module):
             partner = torch.full((b,), self.cfg.num_partners, dtype=torch.long, device=dev)
         actions, partner = _tensor(actions, torch.long, dev), _tensor(partner, torch.long, dev)
         if actions.shape != (b, self.cfg.horizon):
-            raise ValueError(f"actions must be (B, {self.cfg.horizon}) = {(b, self.cfg.horizon)}, got {tuple(actions.shape)}")
+            raise ValueError(f"actions must be (B, H) = {(b, self.cfg.horizon)}, got {tuple(actions.shape)}")
         if partner.min() < 0 or partner.max() > self.cfg.num_partners:
-            raise ValueError(f"partner ids must lie in [0, {self.cfg.num_partners}] ({self.cfg.num_partners} = dropped)")
+            raise ValueError(f"partner ids must lie in [0, {self.cfg.num_partners}] "
+                             f"({self.cfg.num_partners} = dropped)")
         return Condition({"ctx": state_embedding + self.partner_embed(partner), "act": self.action_embed(actions)})
 
     def net(self, x_in: Tensor, c_noise: Tensor, cond: Condition) -> Tensor:

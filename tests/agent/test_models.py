@@ -111,7 +111,7 @@ def test_world_model_shapes(layout):
     ds = SyntheticWindows(layout, 4)
     batch = _batch(ds, 4)
     assert batch["future"].shape == (4, H, len(DYNAMIC_CHANNELS), w, h)
-    wm.fit_normalizer(batch)
+    wm.fit_normalizer([batch])
     loss = wm.loss(batch)
     assert loss.ndim == 0 and torch.isfinite(loss)
     x = wm.sample(batch["state"], batch["ego_actions"], batch["partner_id"], SamplerConfig(steps=2),
@@ -133,7 +133,7 @@ def test_proposer_shapes(layout):
     pr = ActionProposer(tiny_proposer(layout))
     batch = _batch(SyntheticWindows(layout, 3), 3)
     assert batch["history"].shape == (3, 3, w, h, 26)
-    pr.fit_normalizer(batch)
+    pr.fit_normalizer([batch])
     assert torch.isfinite(pr.loss(batch))
     plans = pr.sample(batch["history"], batch["rtg"], 5, SamplerConfig(steps=2), guidance=1.5)
     assert plans.shape == (15, H) and plans.dtype == torch.int64
@@ -284,7 +284,7 @@ def test_tiny_world_model_overfits(tmp_path):
     cfg = tiny_wm(train_steps=400, batch_size=8, lr=3e-3, cond_dropout=0.0)
     torch.manual_seed(cfg.seed)
     untrained = WorldModel(cfg)
-    untrained.fit_normalizer(batch)
+    untrained.fit_normalizer([batch])
     wm = train("world_model", cfg, ds, tmp_path, QUIET)
     before, after = _denoising_error(untrained, batch), _denoising_error(wm, batch)
     assert after < before / 5, (before, after)
@@ -302,7 +302,7 @@ def test_export_round_trip_and_mismatches(tmp_path):
     torch.manual_seed(0)
     ds = SyntheticWindows("multi_strategy", 8)
     wm = WorldModel(tiny_wm("multi_strategy"))
-    wm.fit_normalizer(_batch(ds, 8))
+    wm.fit_normalizer([_batch(ds, 8)])
     stem = export_model(wm, "world_model", tmp_path / "wm", command="test")
     meta = json.loads(stem.with_suffix(".json").read_text())
     assert meta["layout"] == "multi_strategy" and meta["grid"] == [6, 5] and meta["dtype"] in ("float16", "float32")
@@ -338,7 +338,7 @@ def test_training_resumes_exactly(tmp_path):
     cfg = tiny_proposer(train_steps=6)
     loop = replace(QUIET, checkpoint_every=3, log_every=3)
     straight = train("proposer", cfg, ds, tmp_path / "a", loop)
-    train("proposer", cfg, ds, tmp_path / "b", replace(loop, steps=3))
+    train("proposer", replace(cfg, train_steps=3), ds, tmp_path / "b", loop)    # interrupted after 3
     assert latest_checkpoint(tmp_path / "b").name == "step_00000003"
     resumed = train("proposer", cfg, ds, tmp_path / "b", loop)
     for (k, v), w in zip(straight.state_dict().items(), resumed.state_dict().values()):

@@ -23,3 +23,12 @@ def test_env_speed_tiny(tmp_path):
     env_speed.main(["--seconds", "0.05", "--num-envs", "8", "--json", str(out)])
     rates = json.loads(out.read_text())["rates"]
     assert rates["ours_pettingzoo_step"] > 0 and rates["ours_batched_dynamics"] > 0
+
+
+def test_latency_tiny(tmp_path):
+    from benchmarks import latency
+    out = tmp_path / "lat.json"
+    latency.main(["--repeats", "1", "--threads", "1", "--json", str(out)])
+    rows = json.loads(out.read_text())["configs"]
+    assert [(r["name"], r["I"], r["J"], r["H"]) for r in rows] == [("realtime", 5, 2, 32), ("paper", 10, 5, 32)]
+    assert all(r["median_ms"] > 0 and r["p95_ms"] >= r["median_ms"] for r in rows)

@@ -1,0 +1,96 @@
+"""Planning latency of DiZCo on this machine: one full Algorithm-1 call, end to end.
+
+    python -m benchmarks.latency [--layout counter_circuit] [--repeats 20] [--threads 2] [--json PATH]
+
+Each call: the proposer samples I plans, the world model imagines I x J futures of H = 32
+steps in one batch (composed guidance over actions and partner), the plane reward scores them
+and inverse dynamics grounds the best one's executed prefix. Configs: ``realtime`` (I=5, J=2)
+and ``paper`` (I=10, J=5). Uses the shipped models when present, else freshly initialised
+ones of the shipped configuration (latency does not depend on the weights; said in the
+output). Targets on 2 CPU cores: <= 150 ms (one tick at ~6.7 steps/s) and <= 600 ms.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from dizco_agent.config import PlannerConfig, ProposerConfig, WorldModelConfig
+from dizco_agent.policy import CHECKPOINTS, DizcoPolicy
+from dizco_envs import overcooked_v0
+
+CONFIGS = (("realtime", 5, 2), ("paper", 10, 5))
+
+
+def _models(layout: str, shipped: bool):
+    from dizco_agent.models.proposer import ActionProposer
+    from dizco_agent.models.world_model import WorldModel
+    if shipped:
+        from dizco_agent.train import load_model
+        world, _ = load_model(CHECKPOINTS / layout / "world_model", kind="world_model", layout=layout)
+        proposer, _ = load_model(CHECKPOINTS / layout / "proposer", kind="proposer", layout=layout)
+        return world.eval(), proposer.eval()
+    return WorldModel(WorldModelConfig(layout=layout)).eval(), ActionProposer(ProposerConfig(layout=layout)).eval()
+
+
+def measure(layout: str, repeats: int, seed: int = 0) -> dict:
+    shipped = (CHECKPOINTS / layout / "world_model.json").exists()
+    world, proposer = _models(layout, shipped)
+    env = overcooked_v0.parallel_env(layout=layout)
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    rows = []
+    for name, i_n, j_n in CONFIGS:
+        cfg = replace(PlannerConfig(), num_candidates=i_n, sims_per_candidate=j_n, partner_mode="unconditional")
+        agent = DizcoPolicy(layout, world, proposer, cfg)
+        agent.act(obs["player_0"])   # warm-up: first calls allocate and build tables
+        times = []
+        for _ in range(repeats):
+            a = rng.integers(6, size=2)
+            obs, *_ = env.step({"player_0": int(a[0]), "player_1": int(a[1])})
+            if not env.agents:
+                obs, _ = env.reset()
+            agent.act(obs["player_0"])
+            context = (agent._state, np.stack(agent._history), agent._t)
+            t0 = time.perf_counter()
+            agent._plan(context)
+            times.append((time.perf_counter() - t0) * 1000)
+        agent.close()
+        rows.append({"name": name, "I": i_n, "J": j_n, "H": cfg.horizon, "median_ms": float(np.median(times)),
+                     "p95_ms": float(np.percentile(times, 95)), "repeats": repeats,
+                     "sampler_steps": cfg.sampler.steps})
+    params = {"world_model": sum(p.numel() for p in world.parameters()),
+              "proposer": sum(p.numel() for p in proposer.parameters())}
+    return {"layout": layout, "shipped_models": shipped, "parameters": params,
+            "torch_threads": torch.get_num_threads(), "configs": rows}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--layout", default="counter_circuit")
+    parser.add_argument("--repeats", type=int, default=20)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--json", type=Path)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    result = measure(args.layout, args.repeats)
+    print(f"layout {result['layout']}, torch threads {result['torch_threads']}, "
+          f"{'shipped' if result['shipped_models'] else 'untrained (shipped config)'} models, "
+          f"parameters {result['parameters']}")
+    print("| config | I | J | H | median ms | p95 ms |")
+    print("|---|---|---|---|---|---|")
+    for r in result["configs"]:
+        print(f"| {r['name']} | {r['I']} | {r['J']} | {r['H']} | {r['median_ms']:.1f} | {r['p95_ms']:.1f} |")
+    if args.json:
+        args.json.write_text(json.dumps({"configs": result["configs"], **{k: v for k, v in result.items()
+                                                                          if k != "configs"}}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

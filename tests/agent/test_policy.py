@@ -1,0 +1,62 @@
+"""DizcoPolicy in a plain PettingZoo loop with tiny untrained models, and its bad inputs."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from baselines import registry
+from dizco_agent.config import PlannerConfig, ProposerConfig, RuntimeConfig, WorldModelConfig
+from dizco_agent.models.proposer import ActionProposer
+from dizco_agent.models.world_model import WorldModel
+from dizco_agent.policy import DizcoPolicy
+from dizco_envs import overcooked_v0
+
+
+def _tiny_agent(layout="counter_circuit", **planner):
+    torch.manual_seed(0)
+    world = WorldModel(WorldModelConfig(layout=layout, num_partners=4, base_channels=16, frame_embed=16,
+                                        channel_mults=(1, 2))).eval()
+    proposer = ActionProposer(ProposerConfig(layout=layout, base_channels=16, channel_mults=(1, 2))).eval()
+    cfg = PlannerConfig(**{"num_candidates": 2, "sims_per_candidate": 2, "plan_steps": 4,
+                           "partner_mode": "unconditional", **planner})
+    return DizcoPolicy(layout, world, proposer, cfg, RuntimeConfig(synchronous=True))
+
+
+@pytest.mark.parametrize("layout", ["counter_circuit", "multi_strategy"])
+def test_plays_in_a_pettingzoo_loop_from_observations(layout):
+    agent = _tiny_agent(layout)
+    partner = registry.load("scripted_onion_first", layout=layout)
+    env = overcooked_v0.parallel_env(layout=layout, horizon=12)
+    obs, _ = env.reset(seed=0)
+    agent.reset()
+    for _ in range(12):
+        a0 = agent.act(obs["player_0"])
+        a1 = partner.act(obs["player_1"])
+        assert 0 <= a0 < 6
+        obs, *_ = env.step({"player_0": a0, "player_1": a1})
+    stats = agent.runtime.stats.summary()
+    assert stats["plans"] == 3 and stats["underruns"] == 0   # 12 steps / 4 executed actions per plan
+    assert agent.last_search.returns.shape == (2, 2)
+
+
+def test_predict_and_seat_two():
+    agent = _tiny_agent()
+    env = overcooked_v0.parallel_env(horizon=5)
+    obs, _ = env.reset(seed=1)
+    action, state = agent.predict(obs["player_1"])
+    assert state is None and 0 <= int(action) < 6
+
+
+def test_bad_inputs():
+    agent = _tiny_agent()
+    with pytest.raises(ValueError, match=r"expected a lossless observation of shape \(8, 5, 26\)"):
+        agent.act(np.zeros((6, 5, 26), np.float32))
+    with pytest.raises(ValueError, match="not a valid kitchen"):
+        agent.act(np.zeros((8, 5, 26), np.float32))
+    with pytest.raises(ValueError, match="unknown partner_mode"):
+        _tiny_agent(partner_mode="telepathy")
+    with pytest.raises(ValueError, match="unknown DiZCo setting"):
+        DizcoPolicy.from_pretrained("counter_circuit", warp_drive=True)
+    with pytest.raises(FileNotFoundError, match="no shipped DiZCo models"):
+        DizcoPolicy.from_pretrained("counter_circuit", root=__import__("pathlib").Path("/nonexistent"))
