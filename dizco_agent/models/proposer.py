@@ -68,8 +68,8 @@ class ActionProposer(nn.Module):
                   for h in (b["history"].to(self.device).float() for b in batches)]
         if not ranges:
             raise ValueError("fit_normalizer needs at least one batch")
-        lo, hi = (torch.stack(r).amin(0) if i == 0 else torch.stack(r).amax(0) for i, r in enumerate(zip(*ranges)))
-        self.normalizer.set_range(lo, hi)
+        lows, highs = zip(*ranges)
+        self.normalizer.set_range(torch.stack(lows).amin(0), torch.stack(highs).amax(0))
 
     # ------------------------------------------------------------ the denoiser
 
@@ -126,8 +126,8 @@ class ActionProposer(nn.Module):
         else:
             conds, weights = [Condition({"hist": hist, "rtg": self.embed_rtg(None, total)}), cond], [float(guidance)]
         shape = (total, self.cfg.horizon, NUM_ACTIONS)
-        denoise = lambda x, s: guided(self.denoise, x, s, conds, weights)   # noqa: E731
-        return sample(denoise, shape, sampler_cfg, generator, self.device)
+        return sample(lambda x, s: guided(self.denoise, x, s, conds, weights), shape, sampler_cfg, generator,
+                      self.device)
 
     @torch.no_grad()
     def sample(self, history, rtg=None, n_samples: int = 1, sampler_cfg: SamplerConfig = SamplerConfig(),

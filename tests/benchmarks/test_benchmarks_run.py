@@ -32,3 +32,17 @@ def test_latency_tiny(tmp_path):
     rows = json.loads(out.read_text())["configs"]
     assert [(r["name"], r["I"], r["J"], r["H"]) for r in rows] == [("realtime", 5, 2, 32), ("paper", 10, 5, 32)]
     assert all(r["median_ms"] > 0 and r["p95_ms"] >= r["median_ms"] for r in rows)
+
+
+def test_zsc_table_tiny(tmp_path, capsys):
+    from benchmarks import zsc_table
+    out = tmp_path / "zsc.json"
+    zsc_table.main(["--episodes", "1", "--layouts", "counter_circuit", "--methods", "bc_train", "proposer_only",
+                    "--json", str(out)])
+    doc = json.loads(out.read_text())
+    rows = {(r["method"], r["partner"]): r for r in doc["rows"]}
+    assert rows[("bc_train", "human_proxy")]["shipped"] and rows[("bc_train", "human_proxy")]["episodes"] == 2
+    assert not rows[("proposer_only", "human_proxy")]["shipped"]          # never filled in
+    assert rows[("proposer_only", "human_proxy")]["paper"] == 56.8
+    assert "counter_circuit" in doc["proxy"] and len(doc["seeds"]) == 4
+    assert "| bc_train |" in capsys.readouterr().out

@@ -1,0 +1,169 @@
+"""The zero-shot coordination table: team reward with the held-out human proxy.
+
+    python -m benchmarks.zsc_table [--episodes 20] [--layouts counter_circuit multi_strategy]
+                                   [--methods dizco_infer fcp ...] [--json PATH] [--seed 0]
+
+Rows are methods, columns layouts; each cell is the team reward of the method with the
+held-out ``human_proxy`` over 400-step episodes, mean ± std over ``--episodes`` episodes in
+EACH seat (the method as player_0, then as player_1; reported together, and per seat in the
+JSON), beside the paper's figure. A method whose checkpoints are not shipped on a layout is
+listed as "not shipped" - never filled in. Seeds are fixed and printed.
+
+The Multi-Strategy proxy: no human data exists for that layout, so its ``human_proxy`` is the
+Counter-Circuit human-test-split BC network applied to Multi-Strategy's featurized state (see
+``baselines/bc.py``; the 96 features mean the same on any two-pot kitchen, but the network never
+saw tomatoes). The table also reports each method with the held-out human-like scripted cook
+(``scripted_human_like``) as a second, evaluation-only partner.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+from tqdm import tqdm
+
+from baselines import registry
+from baselines.evaluate import play_pair
+from baselines.policy import Policy
+
+# The paper's table (team reward with the held-out human proxy; Counter Circuit, Multi-Strategy).
+PAPER = {
+    "dizco": (122.0, 104.0), "proposer_only": (56.8, 39.2), "gamma_ha": (91.84, 34.05),
+    "comedi": (69.62, 32.02), "mep": (76.19, 64.02), "fcp": (32.11, 44.22),
+}
+LAYOUTS = ("counter_circuit", "multi_strategy")
+PROXY_NOTE = {
+    "counter_circuit": "human_proxy = BC (MLP 64-64, featurized state) on the 2019 human test split",
+    "multi_strategy": "human_proxy = the counter-circuit test-split BC network applied to multi_strategy's "
+                      "featurized state (no human data exists for this layout)",
+}
+
+
+@dataclass(frozen=True)
+class Method:
+    name: str
+    description: str
+    paper_key: str | None
+    factory: Callable[[str, int], Policy | None]   # (layout, seed) -> a fresh player, None if not shipped
+
+
+def _shipped(policy_name: str) -> Callable[[str, int], Policy | None]:
+    def make(layout: str, seed: int) -> Policy | None:
+        if policy_name not in registry.available(layout):
+            return None
+        return registry.load(policy_name, layout=layout, seed=seed)
+    return make
+
+
+def _dizco(mode: str) -> Callable[[str, int], Policy | None]:
+    def make(layout: str, seed: int) -> Policy | None:
+        from dizco_agent.policy import CHECKPOINTS, DizcoPolicy
+        if not (CHECKPOINTS / layout / "world_model.json").exists():
+            return None
+        return _Batched(lambda: DizcoPolicy.from_pretrained(layout, partner_mode=mode, synchronous=True,
+                                                            seed=seed))
+    return make
+
+
+class _Batched:
+    """One DiZCo instance per kitchen, so batched evaluation keeps each kitchen's own plan."""
+
+    stateless = False
+
+    def __init__(self, make: Callable[[], Policy]):
+        self.make, self.agents = make, []
+        probe = make()
+        self.name, self.obs_type, self.obs_shape = probe.name, probe.obs_type, probe.obs_shape
+        probe.close()
+
+    def reset(self) -> None:
+        for a in self.agents:
+            a.close()
+        self.agents = []
+
+    def act_batch(self, observations: np.ndarray) -> np.ndarray:
+        while len(self.agents) < len(observations):
+            self.agents.append(self.make())
+        return np.array([a.act(o) for a, o in zip(self.agents, observations)])
+
+
+METHODS: tuple[Method, ...] = (
+    Method("dizco_infer", "DiZCo, partner inferred online from recent history", "dizco", _dizco("infer")),
+    Method("dizco_uncond", "DiZCo, unconditional world model (dropped partner id)", "dizco", _dizco("unconditional")),
+    Method("proposer_only", "the action proposal model alone (no world model, no search)", "proposer_only",
+           lambda layout, seed: None),
+    Method("gamma_ha", "GAMMA-style: PPO vs partners sampled from the human-adapted VAE", "gamma_ha",
+           _shipped("gamma_ha")),
+    Method("comedi", "CoMeDi-style: best response to the cross-play-minimising population", "comedi",
+           _shipped("comedi")),
+    Method("mep", "MEP: prioritized best response to the maximum-entropy population", "mep", _shipped("mep")),
+    Method("fcp", "FCP: best response to self-play seeds at init/mid/final", "fcp", _shipped("fcp")),
+    Method("ppo_bc", "PPO_BC: best response to bc_train (Carroll et al. 2019)", None, _shipped("ppo_bc")),
+    Method("expert", "the expert cooperator (best response to the training population)", None, _shipped("expert")),
+    Method("self_play", "self-play PPO, seed 0 (reference)", None, _shipped("sp_s0")),
+    Method("bc_train", "BC on the human train split (reference)", None, _shipped("bc_train")),
+)
+
+
+def evaluate(method: Method, layout: str, partner_name: str, episodes: int, seed: int) -> dict | None:
+    first = method.factory(layout, seed)
+    if first is None:
+        return None
+    a = play_pair(layout, first, registry.load(partner_name, layout=layout, seed=seed + 1), episodes, seed=seed)
+    second = method.factory(layout, seed + 2)
+    b = play_pair(layout, registry.load(partner_name, layout=layout, seed=seed + 3), second, episodes, seed=seed + 1)
+    returns = np.array(a.returns + b.returns)
+    return {"mean": float(returns.mean()), "std": float(returns.std()), "episodes": int(returns.size),
+            "as_player_0": [a.mean, a.std], "as_player_1": [b.mean, b.std]}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--episodes", type=int, default=20, help="episodes per seat")
+    parser.add_argument("--layouts", nargs="+", default=list(LAYOUTS), choices=LAYOUTS)
+    parser.add_argument("--methods", nargs="+", default=[m.name for m in METHODS],
+                        choices=[m.name for m in METHODS])
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", type=Path)
+    args = parser.parse_args(argv)
+    import torch
+    torch.set_num_threads(1)
+    methods = [m for m in METHODS if m.name in args.methods]
+    rows = []
+    jobs = [(m, lay, p) for m in methods for lay in args.layouts for p in ("human_proxy", "scripted_human_like")]
+    for m, lay, partner in tqdm(jobs, desc="zsc table", unit="cell"):
+        res = evaluate(m, lay, partner, args.episodes, args.seed)
+        paper = PAPER.get(m.paper_key, (None, None))[LAYOUTS.index(lay)] if m.paper_key else None
+        rows.append({"method": m.name, "layout": lay, "partner": partner, "paper": paper if partner == "human_proxy"
+                     else None, **({"mean": None, "std": None, "episodes": 0, "shipped": False} if res is None
+                                   else {**res, "shipped": True})})
+    print(f"seeds: method {args.seed}/{args.seed + 2}, partner {args.seed + 1}/{args.seed + 3}; "
+          f"{args.episodes} episodes of 400 steps per seat (both seats reported together)")
+    for lay in args.layouts:
+        print(f"- {lay}: {PROXY_NOTE[lay]}")
+    head = " | ".join(f"{lay} (ours) | {lay} (paper) | {lay} with human_like" for lay in args.layouts)
+    print(f"\n| method | {head} |\n|---|" + "---|" * (3 * len(args.layouts)))
+
+    def cell(method: str, lay: str, partner: str) -> dict:
+        return next(r for r in rows if r["method"] == method and r["layout"] == lay and r["partner"] == partner)
+
+    for m in methods:
+        parts = []
+        for lay in args.layouts:
+            proxy, hl = cell(m.name, lay, "human_proxy"), cell(m.name, lay, "scripted_human_like")
+            fmt = (lambda r: "not shipped" if not r["shipped"] else f"{r['mean']:.1f} ± {r['std']:.1f}")
+            parts += [fmt(proxy), "" if proxy["paper"] is None else f"{proxy['paper']:.1f}", fmt(hl)]
+        print(f"| {m.name} | " + " | ".join(parts) + " |")
+    if args.json:
+        args.json.write_text(json.dumps({"rows": rows, "proxy": PROXY_NOTE, "seeds": [args.seed, args.seed + 1,
+                                                                                     args.seed + 2, args.seed + 3],
+                                         "episodes_per_seat": args.episodes}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
