@@ -40,7 +40,7 @@ class WorldModelConfig:
     layout: str = "counter_circuit"
     horizon: int = 32                  # H_fixed in the paper
     num_partners: int = 27             # set from the training manifest; index num_partners = dropped
-    base_channels: int = 64            # 64 keeps a 4-step I x J = 10 guided sample ~60-80 ms on 1 CPU core
+    base_channels: int = 64            # 4-step I x J = 10 composed-guidance sample: ~75 ms on 1 core (128: ~175)
     channel_mults: tuple[int, ...] = (1, 2)
     frame_embed: int = 128             # each (C_dyn, W, H) frame is embedded to this width
     blocks_per_level: int = 1          # FiLM residual blocks per U-Net level (CPU latency budget)

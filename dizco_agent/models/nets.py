@@ -2,9 +2,10 @@
 
 Both DiZCo models denoise a length-H sequence (H = 32): the world model a sequence of embedded
 frames, the proposer a sequence of one-hot actions. A 1D U-Net over time (as in Diffuser and
-Diffusion Policy) is the cheapest denoiser that sees the whole horizon: on a 2-core CPU a
-~1-3M parameter net runs in ~10-20 ms at batch 10-30, which is what a 4-step sampler inside
-a real-time planner can afford. Everything the sample does not depend on (noise level, state,
+Diffusion Policy) is the cheapest denoiser that sees the whole horizon: on one core of a 2-core
+CPU the default ~1.7M parameter world model runs in ~7 ms at batch 10 and ~15-19 ms at batch
+30 (3 guidance variants of 10 futures), which is what a 4-step sampler inside a real-time
+planner can afford. Everything the sample does not depend on (noise level, state,
 partner, reward-to-go) enters through one conditioning vector that FiLM-modulates every block.
 
 Shape glossary (B = batch, L = sequence length, C = channels, D = ``cond_dim``):

@@ -8,8 +8,8 @@ temporal U-Net denoises the sequence of frame embeddings and a per-step head map
 action at step k is aligned with the frame it produces, s_{t+k+1}); the current state and the
 partner identity enter through the FiLM vector together with the noise level.
 
-Two choices make this cheap design accurate (overfit check on synthetic walks: wrong cells
-per sampled frame 21 -> 3 after 300 steps, -> 0.7 after 1,000):
+Two choices make this cheap design accurate (overfit check, tiny config on 4 synthetic walks:
+wrong cells per sampled frame 21 -> 3 after 300 steps, -> 0.7 after 1,000):
 
 - Diffusion runs on the *change* from the current state, x - s_t (normalised, s_t's dynamic
   planes broadcast over H): most planes persist over 32 steps, so the target is sparse and

@@ -348,3 +348,12 @@ def test_training_resumes_exactly(tmp_path):
     assert len(list((tmp_path / "b" / "checkpoints").glob("*.json"))) == 2     # older ones pruned
     with pytest.raises(CheckpointError, match="another model"):
         train("proposer", replace(cfg, base_channels=8), ds, tmp_path / "b", loop)
+
+
+def test_bf16_training_and_sampling_run(tmp_path):
+    ds = SyntheticWindows("multi_strategy", 4)
+    wm = train("world_model", tiny_wm("multi_strategy", train_steps=2), ds, tmp_path, replace(QUIET, bf16=True))
+    batch = _batch(ds, 2)
+    x = wm.sample(batch["state"], batch["ego_actions"], batch["partner_id"], SamplerConfig(steps=2, bf16=True),
+                  {"actions": 1.0, "partner": 1.0})
+    assert x.dtype == torch.float32 and torch.isfinite(x).all()
