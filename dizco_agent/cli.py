@@ -5,6 +5,7 @@
     dizco train family F --layout L          a PPO family: selfplay, fcp, ppo_bc, mep, comedi, expert
     dizco train bc --all                     the BC policies and the held-out human proxy
     dizco train manifest --layout L          (re)write the training-population manifest
+    dizco train models --layout L --model M  the DiZCo world model / action proposer
     dizco evaluate B [args]                  a benchmark: crossplay, env_speed, ... (python -m benchmarks.B)
     dizco play --partner P [--record DIR]    play live in the browser with an agent
 
@@ -39,6 +40,11 @@ def _bc(rest: list[str]) -> int:
     return bc.main(rest)
 
 
+def _models(rest: list[str]) -> int:
+    from dizco_agent import train_models
+    return train_models.main(rest)
+
+
 def _manifest(rest: list[str]) -> int:
     from baselines import registry
     return registry.main(rest + ["--write-manifest"])
@@ -61,7 +67,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 COMMANDS: dict[str, dict[str, Callable[[list[str]], int]]] = {
     "data": {"human": _human, "dizco": _dizco_data},
-    "train": {"family": _family, "bc": _bc, "manifest": _manifest},
+    "train": {"family": _family, "bc": _bc, "manifest": _manifest, "models": _models},
 }
 
 

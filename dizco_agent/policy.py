@@ -144,7 +144,7 @@ class DizcoPolicy(PolicyBase):
         if not (folder / "world_model.json").exists():
             raise FileNotFoundError(f"no shipped DiZCo models for layout {layout!r} (looked in {folder.name}/); "
                                     f"train them with: dizco data dizco --layout {layout} && "
-                                    f"python -m dizco_agent.train --layout {layout}")
+                                    f"dizco train models --layout {layout} --model world_model (and --model proposer)")
         world, _ = load_model(folder / "world_model", kind="world_model", layout=layout, device=device)
         proposer, _ = load_model(folder / "proposer", kind="proposer", layout=layout, device=device)
         inference = None

@@ -1,0 +1,68 @@
+"""Train the DiZCo world model and action proposer on the expert x partners dataset.
+
+    dizco data dizco --layout counter_circuit                 # first: the dataset
+    python -m dizco_agent.train_models --layout counter_circuit --model world_model [--steps N]
+    python -m dizco_agent.train_models --layout counter_circuit --model proposer
+
+Windows come from ``runs/<layout>/data`` (``WindowDataset``; 5% of episodes held out for the
+accuracy benchmarks, split by episode with a fixed seed). The world model's partner embedding
+has one row per manifest id plus the dropped id. Runs resume from ``runs/<layout>/<model>/``;
+the final EMA model is exported to ``dizco_agent/checkpoints/<layout>/<model>.*`` with this
+command and its config.
+"""
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from dataclasses import fields, replace
+from pathlib import Path
+
+import torch
+
+from baselines.registry import training_population
+
+from .config import ProposerConfig, WorldModelConfig
+from .dataset import WindowDataset
+from .policy import CHECKPOINTS
+from .train import TrainConfig, export_model, train
+
+HELD_OUT_FRAC = 0.05
+CONFIGS = {"world_model": WorldModelConfig, "proposer": ProposerConfig}
+
+
+def held_out_split(layout: str, horizon: int, history: int) -> tuple[WindowDataset, WindowDataset]:
+    data = Path("runs") / layout / "data"
+    if not data.is_dir():
+        raise FileNotFoundError(f"no dataset in {data}; make it with: dizco data dizco --layout {layout}")
+    return WindowDataset(data, horizon=horizon, history=history).split(HELD_OUT_FRAC, seed=0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--layout", default="counter_circuit")
+    parser.add_argument("--model", choices=sorted(CONFIGS), required=True)
+    parser.add_argument("--steps", type=int, help="training steps (default: the config's train_steps)")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--device", default="cpu", help="cpu, cuda or auto")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    cls = CONFIGS[args.model]
+    cfg = cls(layout=args.layout)
+    if args.steps:
+        cfg = replace(cfg, train_steps=args.steps)
+    if args.model == "world_model":
+        cfg = replace(cfg, num_partners=max(e.partner_id for e in training_population(args.layout)) + 1)
+    history = getattr(cfg, "history", 0)
+    train_set, _ = held_out_split(args.layout, cfg.horizon, history)
+    command = shlex.join(["python", "-m", "dizco_agent.train_models", *(sys.argv[1:] if argv is None else argv)])
+    model = train(args.model, cfg, train_set, Path("runs") / args.layout / args.model,
+                  TrainConfig(device=args.device), command=command)
+    stem = export_model(model, args.model, CHECKPOINTS / args.layout / args.model, command=command,
+                        extra={"config_fields": [f.name for f in fields(cls)]})
+    print(f"exported {stem}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

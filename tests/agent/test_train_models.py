@@ -1,0 +1,47 @@
+"""End to end: a tiny dataset, a few training steps of both models, export, and planning with them."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from baselines.registry import PartnerEntry
+from dizco_agent import policy as policy_mod
+from dizco_agent import train_models
+from dizco_agent.config import DataConfig
+from dizco_agent.dataset import generate
+from dizco_agent.policy import DizcoPolicy
+from dizco_envs import overcooked_v0
+
+PARTNERS = [PartnerEntry("scripted_onion_first", 0), PartnerEntry("scripted_dish_runner", 1)]
+
+
+@pytest.fixture
+def workspace(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(train_models, "CHECKPOINTS", tmp_path / "ckpt")
+    monkeypatch.setattr(train_models, "training_population", lambda layout: PARTNERS)
+    cfg = DataConfig(expert="scripted_counter_passer", episodes_per_partner=2, episodes_per_shard=2, horizon=60)
+    generate(cfg, out=tmp_path / "runs" / "counter_circuit" / "data", partners=PARTNERS, progress=False)
+    return tmp_path
+
+
+def test_train_export_and_plan(workspace):
+    for model in ("world_model", "proposer"):
+        assert train_models.main(["--layout", "counter_circuit", "--model", model, "--steps", "3"]) == 0
+    agent = DizcoPolicy.from_pretrained("counter_circuit", root=workspace / "ckpt", num_candidates=2,
+                                        sims_per_candidate=2, partner_mode="unconditional", synchronous=True)
+    env = overcooked_v0.parallel_env(horizon=10)
+    obs, _ = env.reset(seed=0)
+    for _ in range(10):
+        a = agent.act(obs["player_0"])
+        obs, *_ = env.step({"player_0": a, "player_1": 4})
+    assert agent.runtime.stats.plans >= 1
+    meta = (workspace / "ckpt" / "counter_circuit" / "world_model.json").read_text()
+    assert "python -m dizco_agent.train_models" in meta and '"num_partners": 2' in meta
+
+
+def test_missing_dataset_is_a_clear_error(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(train_models, "training_population", lambda layout: PARTNERS)
+    with pytest.raises(FileNotFoundError, match="dizco data dizco --layout counter_circuit"):
+        train_models.main(["--layout", "counter_circuit", "--model", "proposer", "--steps", "1"])
