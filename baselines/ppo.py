@@ -229,8 +229,16 @@ def train(cfg: PPOConfig) -> Path:
         shutil.copyfile(run_dir / "progress.csv", curves / f"{cfg.name}.csv")
         plot_curve(run_dir / "progress.csv", curves / f"{cfg.name}.png", cfg.name)
     return export_actor(model, cfg, "final", {"timesteps": model.num_timesteps,
-                                              "mean_return": callback.mean_return(),
+                                              "mean_return": final_return(run_dir / "progress.csv"),
                                               "wall_s": wall_seconds(run_dir / "progress.csv")})
+
+
+def final_return(csv_path: Path) -> float | None:
+    """The last logged mean episode return (what the learning curve ends at)."""
+    if not csv_path.exists():
+        return None
+    rows = list(csv.DictReader(csv_path.open()))
+    return float(rows[-1]["mean_sparse_return"]) if rows else None
 
 
 def wall_seconds(csv_path: Path) -> float | None:
