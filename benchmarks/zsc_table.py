@@ -69,6 +69,14 @@ def _dizco(mode: str) -> Callable[[str, int], Policy | None]:
     return make
 
 
+def _proposer_only(layout: str, seed: int) -> Policy | None:
+    from dizco_agent.planning.proposer_only import ProposerOnlyPolicy
+    from dizco_agent.policy import CHECKPOINTS
+    if not (CHECKPOINTS / layout / "proposer.json").exists():
+        return None
+    return _Batched(lambda: ProposerOnlyPolicy.from_pretrained(layout, synchronous=True, seed=seed))
+
+
 class _Batched:
     """One DiZCo instance per kitchen, so batched evaluation keeps each kitchen's own plan."""
 
@@ -95,7 +103,7 @@ METHODS: tuple[Method, ...] = (
     Method("dizco_infer", "DiZCo, partner inferred online from recent history", "dizco", _dizco("infer")),
     Method("dizco_uncond", "DiZCo, unconditional world model (dropped partner id)", "dizco", _dizco("unconditional")),
     Method("proposer_only", "the action proposal model alone (no world model, no search)", "proposer_only",
-           lambda layout, seed: None),
+           _proposer_only),
     Method("gamma_ha", "GAMMA-style: PPO vs partners sampled from the human-adapted VAE", "gamma_ha",
            _shipped("gamma_ha")),
     Method("comedi", "CoMeDi-style: best response to the cross-play-minimising population", "comedi",

@@ -1,0 +1,274 @@
+"""Shared plumbing of the ablation commands (``benchmarks.ablations``): models, agents, episodes.
+
+Why one place: every ablation must build its agents the same way as the ZSC table (one
+synchronous ``DizcoPolicy`` per kitchen, both seats, fixed seeds) so that a row of one figure
+means the same as a row of another; only the knob under study changes.
+
+- ``load_models``: the shipped world model and proposer, or (``--untrained-tiny``, tests only)
+  tiny freshly initialised ones, whose numbers are meaningless and flagged so in every output.
+- ``Variant`` / ``build_agent``: a DiZCo agent with a given planner config and proposer
+  (learned, the "go to onion" heuristic, random plans, or the proposer alone).
+- ``play_cell``: ``episodes`` episodes with the agent as player_0 and as many as player_1
+  against one partner; the same seeds in every cell (common random numbers across variants).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+import torch
+
+from baselines import registry
+from baselines.evaluate import play_pair
+from baselines.policy import Policy
+from dizco_agent.config import PlannerConfig, ProposerConfig, RuntimeConfig, WorldModelConfig
+from dizco_agent.policy import CHECKPOINTS, DizcoPolicy, pick_device
+
+RESULTS = Path(__file__).resolve().parent / "results"
+HELD_OUT = tuple(registry.HELD_OUT)                 # human_proxy, scripted_human_like
+PROPOSERS = ("learned", "go_to_onion", "random", "proposer_only")
+TINY_NOTE = "UNTRAINED TINY MODELS (smoke test): these numbers say nothing about DiZCo"
+
+
+@dataclass(frozen=True)
+class Models:
+    world: Any                 # WorldModel (eval mode) or None when not needed
+    proposer: Any              # ActionProposer (eval mode) or None when not needed
+    source: str                # "shipped" | "untrained-tiny"
+    device: str
+
+    def info(self) -> dict:
+        count = (lambda m: None if m is None else int(sum(p.numel() for p in m.parameters())))
+        return {"source": self.source, "device": self.device, "world_model_params": count(self.world),
+                "proposer_params": count(self.proposer),
+                "note": TINY_NOTE if self.source != "shipped" else "shipped models (dizco_agent/checkpoints)"}
+
+
+def tiny_num_partners(layout: str) -> int:
+    """Ids the tiny world model must embed: the manifest's, or 4 when there is none yet."""
+    try:
+        return max(e.partner_id for e in registry.training_population(layout)) + 1
+    except FileNotFoundError:
+        return 4
+
+
+def load_models(layout: str, tiny: bool, device: str = "auto",
+                need: Sequence[str] = ("world_model", "proposer")) -> Models:
+    """The shipped models, or tiny untrained ones; exits naming the training command if missing."""
+    from dizco_agent.models.proposer import ActionProposer
+    from dizco_agent.models.world_model import WorldModel
+    dev = str(pick_device(device))
+    if tiny:
+        torch.manual_seed(0)
+        world = WorldModel(WorldModelConfig(layout=layout, num_partners=tiny_num_partners(layout), base_channels=16,
+                                            frame_embed=16, cond_dim=32, action_embed=8)).to(dev).eval()
+        proposer = ActionProposer(ProposerConfig(layout=layout, base_channels=16, cond_dim=32,
+                                                 state_embed=16)).to(dev).eval()
+        return Models(world if "world_model" in need else None, proposer if "proposer" in need else None,
+                      "untrained-tiny", dev)
+    from dizco_agent.train import load_model
+    folder = CHECKPOINTS / layout
+    loaded = {}
+    for kind in ("world_model", "proposer"):
+        if kind not in need:
+            loaded[kind] = None
+            continue
+        if not (folder / f"{kind}.json").exists():
+            raise SystemExit(f"error: the DiZCo {kind} for layout {layout!r} is not shipped "
+                             f"(dizco_agent/checkpoints/{layout}/{kind}.json). Train it with:\n"
+                             f"  dizco data dizco --layout {layout}\n"
+                             f"  python -m dizco_agent.train_models --layout {layout} --model {kind}\n"
+                             f"(or run with --untrained-tiny for a smoke test of this command)")
+        loaded[kind], _ = load_model(folder / kind, kind=kind, layout=layout, device=dev)
+    return Models(loaded["world_model"], loaded["proposer"], "shipped", dev)
+
+
+def training_partners(layout: str) -> list[registry.PartnerEntry]:
+    """The training population manifest, or exit with the command that writes it."""
+    try:
+        return registry.training_population(layout)
+    except FileNotFoundError as e:
+        raise SystemExit(f"error: {e}\n(partner inference and the true-id mode condition on these partners)") from None
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One agent configuration under study."""
+
+    planner: PlannerConfig
+    proposer: str = "learned"                       # one of PROPOSERS
+    oracle_partner: int | None = None               # partner_mode "oracle": the true training id
+    hypotheses: tuple = ()                          # PartnerEntry tuple for partner_mode "infer"
+
+
+def build_agent(models: Models, layout: str, variant: Variant, steps: int, seed: int,
+                agent: str = "player_0", runtime: RuntimeConfig = RuntimeConfig(synchronous=True)) -> Policy:
+    """A fresh one-kitchen agent; the heuristic proposers replace the learned one inside the search."""
+    from dizco_agent.planning.oracles import GoToOnionProposer, RandomProposer
+    from dizco_agent.planning.proposer_only import ProposerOnlyPolicy
+    if variant.proposer not in PROPOSERS:
+        raise ValueError(f"unknown proposer {variant.proposer!r}; valid: {', '.join(PROPOSERS)}")
+    planner = replace(variant.planner, seed=seed)
+    if variant.proposer == "proposer_only":
+        return ProposerOnlyPolicy(layout, models.proposer, planner, runtime, agent=agent)
+    inference = None
+    if planner.partner_mode == "infer":
+        from dizco_agent.planning.partner_inference import InferenceConfig, PartnerInference
+        if not variant.hypotheses:
+            raise ValueError("partner_mode 'infer' needs the training partners as hypotheses")
+        inference = PartnerInference(layout, partners=list(variant.hypotheses),
+                                     cfg=InferenceConfig(horizon=steps, seed=seed))
+    policy = DizcoPolicy(layout, models.world, models.proposer, planner, runtime, agent=agent, horizon=steps,
+                         partner_inference=inference, oracle_partner=variant.oracle_partner)
+    if variant.proposer == "go_to_onion":
+        policy.proposer = GoToOnionProposer(policy.layout, planner.horizon)
+    elif variant.proposer == "random":
+        policy.proposer = RandomProposer(planner.horizon)
+    return policy
+
+
+class PerKitchen:
+    """One agent instance per kitchen of a batched evaluation (each keeps its own plan and history)."""
+
+    stateless = False
+
+    def __init__(self, make: Callable[[int], Policy], name: str, obs_type):
+        self.make, self.name, self.obs_type = make, name, obs_type
+        self.agents: list[Policy] = []
+
+    def reset(self) -> None:
+        self.close()
+        self.agents = []
+
+    def act_batch(self, observations: np.ndarray) -> np.ndarray:
+        while len(self.agents) < len(observations):
+            self.agents.append(self.make(len(self.agents)))
+        return np.array([a.act(o) for a, o in zip(self.agents, observations)])
+
+    def close(self) -> None:
+        for a in self.agents:
+            a.close()
+
+
+def summarize(returns: Sequence[float]) -> dict:
+    r = np.asarray(returns, float)
+    return {"mean": float(r.mean()) if r.size else None, "std": float(r.std()) if r.size else None,
+            "episodes": int(r.size)}
+
+
+def play_cell(models: Models, layout: str, variant: Variant, partner: str, episodes: int, steps: int,
+              seed: int) -> dict:
+    """Team reward of ``variant`` with ``partner``: ``episodes`` per seat, both seats pooled."""
+    from dizco_envs.overcooked.observations import ObsType
+
+    def player(agent_seed: int, seat: str) -> PerKitchen:
+        return PerKitchen(lambda k: build_agent(models, layout, variant, steps, agent_seed * 1000 + k, agent=seat),
+                          f"dizco[{variant.proposer}]", ObsType.LOSSLESS)
+
+    first = player(seed, "player_0")
+    a = play_pair(layout, first, registry.load(partner, layout=layout, agent="player_1", seed=seed + 1), episodes,
+                  seed=seed, horizon=steps)
+    first.close()
+    second = player(seed + 2, "player_1")
+    b = play_pair(layout, registry.load(partner, layout=layout, agent="player_0", seed=seed + 3), second, episodes,
+                  seed=seed + 1, horizon=steps)
+    second.close()
+    return {**summarize(a.returns + b.returns), "returns": [float(x) for x in a.returns + b.returns],
+            "as_player_0": summarize(a.returns), "as_player_1": summarize(b.returns),
+            "seeds": {"agent": [seed, seed + 2], "partner": [seed + 1, seed + 3], "env": [seed, seed + 1]}}
+
+
+def fmt(cell: dict | None) -> str:
+    if cell is None or cell.get("mean") is None:
+        return "—"
+    return f"{cell['mean']:.1f} ± {cell['std']:.1f} (n={cell['episodes']})"
+
+
+def add_common(parser: argparse.ArgumentParser, episodes: int | None, partners: Sequence[str] | None) -> None:
+    """Arguments of every command; ``episodes`` None: the command plays no episodes."""
+    parser.add_argument("--layout", default="counter_circuit")
+    if episodes is not None:
+        parser.add_argument("--episodes", type=int, default=episodes, help="episodes per seat and cell")
+        parser.add_argument("--steps", type=int, default=400, help="steps per episode (400 as in the paper)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", type=Path, help="default: benchmarks/results/ablation_<name>_<layout>.json")
+    parser.add_argument("--png", type=Path, help="default: benchmarks/results/ablation_<name>_<layout>.png")
+    parser.add_argument("--device", default="auto", help="cpu, cuda or auto")
+    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    parser.add_argument("--untrained-tiny", action="store_true",
+                        help="tiny freshly initialised models instead of the shipped ones (smoke tests only)")
+    if partners is not None:
+        parser.add_argument("--partners", nargs="+", default=list(partners), help="evaluation partners")
+
+
+def add_planner(parser: argparse.ArgumentParser, partner_mode: bool = True) -> None:
+    d = PlannerConfig()
+    parser.add_argument("--num-candidates", type=int, default=d.num_candidates, help="I")
+    parser.add_argument("--sims", type=int, default=d.sims_per_candidate, help="J")
+    parser.add_argument("--plan-steps", type=int, default=d.plan_steps, help="H_plan")
+    parser.add_argument("--reward-to-go", type=float, default=d.reward_to_go)
+    parser.add_argument("--sampler-steps", type=int, default=d.sampler.steps)
+    if partner_mode:
+        parser.add_argument("--partner-mode", default=d.partner_mode, choices=("unconditional", "infer"))
+
+
+def planner_from(args: argparse.Namespace, models: Models, **overrides: Any) -> PlannerConfig:
+    d = PlannerConfig()
+    horizon = int((models.world or models.proposer).cfg.horizon)
+    cfg = replace(d, num_candidates=args.num_candidates, sims_per_candidate=args.sims, plan_steps=args.plan_steps,
+                  reward_to_go=args.reward_to_go, horizon=horizon, device=models.device, seed=args.seed,
+                  sampler=replace(d.sampler, steps=args.sampler_steps),
+                  partner_mode=getattr(args, "partner_mode", d.partner_mode))
+    return replace(cfg, **overrides)
+
+
+def hypotheses_for(layout: str, planner: PlannerConfig) -> tuple:
+    return tuple(training_partners(layout)) if planner.partner_mode == "infer" else ()
+
+
+def header(name: str, args: argparse.Namespace, models: Models, argv: Sequence[str] | None) -> dict:
+    """What every ablation JSON starts with: the command, seeds, counts and which models ran."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    return {"ablation": name, "layout": args.layout, "command": shlex.join(["python", "-m", "benchmarks.ablations",
+                                                                           *argv]),
+            "seed": args.seed, "episodes_per_seat": getattr(args, "episodes", None),
+            "episode_steps": getattr(args, "steps", None), "models": models.info(),
+            "torch_threads": torch.get_num_threads()}
+
+
+def output_paths(name: str, args: argparse.Namespace) -> tuple[Path, Path]:
+    stem = f"ablation_{name}_{args.layout}"
+    return (args.json or RESULTS / f"{stem}.json", args.png or RESULTS / f"{stem}.png")
+
+
+def write_json(result: dict, path: Path) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(result, indent=1))
+    tmp.replace(path)
+
+
+def new_figure(ncols: int = 1, width: float = 6.0, height: float = 4.0):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, ncols, figsize=(width * ncols, height), squeeze=False)
+    return plt, fig, axes[0]
+
+
+def save_figure(plt, fig, png: Path, result: dict) -> None:
+    """Title footnote with counts and the model source, so a PNG is never read without them."""
+    m = result["models"]
+    fig.text(0.01, 0.01, f"{result['layout']}, seed {result['seed']}, {m['source']} models"
+             + (" - smoke test, the numbers mean nothing" if m["source"] != "shipped" else ""), fontsize=7,
+             color="red" if m["source"] != "shipped" else "gray")
+    fig.tight_layout(rect=(0, 0.04, 1, 1))
+    png.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(png, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,1 @@
+"""The highway merge driving domain: highway-env's merge road with N vehicles (see ``scenario``)."""

@@ -1,0 +1,184 @@
+"""Every ablation command runs end to end with tiny untrained models and its JSON parses.
+
+Tiny settings: 1 episode per seat (2 per cell) of a few steps, small I and J; the point is the
+whole path (agents, partners, seeds, JSON schema, PNG), not the numbers.
+"""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from baselines import registry
+from benchmarks import ablation_common, ablations
+from dizco_agent.config import PlannerConfig, RuntimeConfig, SamplerConfig
+
+TINY = ["--untrained-tiny", "--layout", "counter_circuit"]
+PLAY = TINY + ["--episodes", "1", "--steps", "12", "--num-candidates", "2", "--sims", "1", "--plan-steps", "4",
+               "--sampler-steps", "2"]
+HEADER = {"ablation", "layout", "command", "seed", "episodes_per_seat", "episode_steps", "models", "torch_threads",
+          "wall_s", "png"}
+CELL = {"partner", "mean", "std", "episodes", "returns", "as_player_0", "as_player_1", "seeds"}
+MANIFEST = [registry.PartnerEntry("scripted_onion_first", 0), registry.PartnerEntry("scripted_lazy", 1)]
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    threads = torch.get_num_threads()
+    yield
+    torch.set_num_threads(threads)
+
+
+def _run(name: str, args: list[str], tmp_path, capsys) -> tuple[dict, str]:
+    out, png = tmp_path / f"{name}.json", tmp_path / f"{name}.png"
+    assert ablations.main([name, *args, "--json", str(out), "--png", str(png)]) == 0
+    doc = json.loads(out.read_text())
+    assert HEADER <= doc.keys() and doc["ablation"] == name and doc["models"]["source"] == "untrained-tiny"
+    assert doc["png"] == png.name and png.stat().st_size > 1000
+    printed = capsys.readouterr().out
+    assert "WARNING: UNTRAINED TINY MODELS" in printed and "seed 0" in printed
+    return doc, printed
+
+
+def _check_cells(cells: list, n: int) -> None:
+    assert cells and all(CELL <= c.keys() for c in cells)
+    assert all(c["episodes"] == n == len(c["returns"]) and c["as_player_0"]["episodes"] == n // 2 for c in cells)
+
+
+def test_search_budget(tmp_path, capsys):
+    doc, printed = _run("search_budget", PLAY + ["--grid-candidates", "1", "2", "--grid-sims", "1", "2",
+                                                "--partner-mode", "unconditional"], tmp_path, capsys)
+    assert doc["grid"] == {"I": [1, 2], "J": [1, 2]} and doc["partners"] == ["human_proxy"]
+    assert sorted((c["I"], c["J"]) for c in doc["cells"]) == [(1, 1), (1, 2), (2, 1), (2, 2)]
+    _check_cells(doc["cells"], 2)
+    assert "| I \\ J | 1 | 2 |" in printed
+
+
+def test_horizon(tmp_path, capsys):
+    doc, printed = _run("horizon", PLAY + ["--horizons", "2", "4", "--partner-mode", "unconditional"], tmp_path, capsys)
+    assert doc["horizons"] == [2, 4] and doc["partners"] == ["human_proxy", "scripted_human_like"]
+    assert len(doc["cells"]) == 4 and doc["planner"]["horizon"] == 32
+    _check_cells(doc["cells"], 2)
+    assert "| H_plan | human_proxy | scripted_human_like |" in printed
+    with pytest.raises(SystemExit, match="outside"):
+        ablations.main(["horizon", *PLAY, "--horizons", "64", "--partner-mode", "unconditional",
+                        "--json", str(tmp_path / "x.json"), "--png", str(tmp_path / "x.png")])
+
+
+def test_proposer(tmp_path, capsys):
+    doc, printed = _run("proposer", PLAY + ["--partners", "human_proxy", "--partner-mode", "unconditional"],
+                        tmp_path, capsys)
+    assert [c["proposer"] for c in doc["cells"]] == ["learned", "go_to_onion", "random", "proposer_only"]
+    _check_cells(doc["cells"], 2)
+    assert "| proposer_only |" in printed
+
+
+def test_proposer_variants_are_what_they_say():
+    from dizco_agent.planning.oracles import GoToOnionProposer, RandomProposer
+    from dizco_agent.planning.proposer_only import ProposerOnlyPolicy
+    from dizco_agent.policy import DizcoPolicy, LearnedProposer
+    models = ablation_common.load_models("counter_circuit", tiny=True)
+    cfg = PlannerConfig(num_candidates=2, sims_per_candidate=1, partner_mode="unconditional")
+    kinds = {k: ablation_common.build_agent(models, "counter_circuit", ablation_common.Variant(cfg, proposer=k),
+                                            12, 0) for k in ablation_common.PROPOSERS}
+    assert isinstance(kinds["learned"].proposer, LearnedProposer)
+    assert isinstance(kinds["go_to_onion"].proposer, GoToOnionProposer)
+    assert isinstance(kinds["random"].proposer, RandomProposer)
+    alone = kinds["proposer_only"]
+    assert isinstance(alone, ProposerOnlyPolicy) and not isinstance(alone, DizcoPolicy)   # no search at all
+
+
+def test_partner(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(registry, "training_population", lambda layout: list(MANIFEST))
+    doc, printed = _run("partner", PLAY + ["--partners", "human_proxy", "--train-partners", "scripted_lazy"],
+                        tmp_path, capsys)
+    got = sorted((c["mode"], c["partner"], c["partner_kind"]) for c in doc["cells"])
+    assert got == [("infer", "human_proxy", "held_out"), ("infer", "scripted_lazy", "training"),
+                   ("oracle", "scripted_lazy", "training"),        # no true id for a held-out partner
+                   ("unconditional", "human_proxy", "held_out"), ("unconditional", "scripted_lazy", "training")]
+    assert next(c for c in doc["cells"] if c["mode"] == "oracle")["partner_id"] == 1
+    assert doc["hypotheses"] == [{"name": "scripted_onion_first", "partner_id": 0},
+                                 {"name": "scripted_lazy", "partner_id": 1}]
+    _check_cells(doc["cells"], 2)
+    assert "| oracle | — |" in printed
+
+
+def test_partner_without_manifest(tmp_path, monkeypatch):
+    def missing(layout):
+        raise FileNotFoundError("no training population manifest; build it with "
+                                "python -m baselines.registry --layout counter_circuit --write-manifest")
+    monkeypatch.setattr(registry, "training_population", missing)
+    with pytest.raises(SystemExit, match="--write-manifest"):
+        ablations.main(["partner", *PLAY, "--json", str(tmp_path / "x.json"), "--png", str(tmp_path / "x.png")])
+
+
+@pytest.fixture(scope="module")
+def shards(tmp_path_factory):
+    from dizco_agent.config import DataConfig
+    from dizco_agent.dataset import generate
+    torch.set_num_threads(1)
+    folder = tmp_path_factory.mktemp("shards")
+    generate(DataConfig(expert="scripted_onion_first", episodes_per_partner=2, episodes_per_shard=2, horizon=40),
+             out=folder, partners=["scripted_onion_first", "scripted_lazy"], progress=False)
+    return folder
+
+
+def test_world_model(tmp_path, capsys, shards):
+    doc, printed = _run("world_model", TINY + ["--data", str(shards), "--windows", "3", "--control-windows", "2",
+                                               "--sampler-steps", "2"], tmp_path, capsys)
+    acc, ctl = doc["accuracy"], doc["controllability"]
+    assert acc["steps"] == list(range(1, 33)) and acc["windows"] == 3 and acc["cells_per_frame"] == 20 * 8 * 5
+    for curve in (acc["state_match"], acc["mismatch_cells"], acc["persistence"]["state_match"]):
+        assert len(curve["mean"]) == len(curve["std"]) == 32 and curve["n"] == 3
+    assert all(0 <= v <= 1 for v in acc["state_match"]["mean"])
+    assert ctl["overall"]["n"] == 2 * 6 and ctl["true_first_action"]["n"] == 2
+    assert [a["action"] for a in ctl["per_action"]] == ["NORTH", "SOUTH", "EAST", "WEST", "STAY", "INTERACT"]
+    assert all(a["exact_rate"] <= a["rate"] for a in ctl["per_action"])
+    assert "| conditioning first action |" in printed
+
+
+def test_world_model_needs_the_dataset(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)        # no runs/<layout>/data here
+    with pytest.raises(SystemExit, match="dizco data dizco"):
+        ablations.main(["world_model", *TINY, "--json", str(tmp_path / "x.json"), "--png", str(tmp_path / "x.png")])
+
+
+def test_realtime(tmp_path, capsys):
+    doc, printed = _run("realtime", PLAY + ["--fps", "200", "--partner-mode", "unconditional"], tmp_path, capsys)
+    rows = {r["mode"]: r for r in doc["rows"]}
+    assert set(rows) == {"async", "sync"} and doc["fps"] == 200
+    for r in rows.values():
+        assert r["episodes"] == 2 and r["plans"]["mean"] >= 1 and r["planner_errors"] == 0
+        assert {"underruns", "underrun_rate", "stale_dropped", "latency_ms", "late_ticks", "steps_per_s"} <= r.keys()
+    assert rows["sync"]["underruns"]["mean"] == 0 and rows["sync"]["stale_dropped"]["mean"] == 0
+    assert rows["async"]["runtime"]["synchronous"] is False and rows["sync"]["fps"] is None
+    assert "async @ 200 steps/s" in printed
+
+
+def test_missing_models_name_the_training_command(tmp_path, monkeypatch):
+    monkeypatch.setattr(ablation_common, "CHECKPOINTS", tmp_path)
+    with pytest.raises(SystemExit, match="dizco_agent.train_models --layout counter_circuit --model world_model"):
+        ablations.main(["search_budget", "--layout", "counter_circuit"])
+
+
+def test_proposer_only_policy_replans_every_plan_steps(tmp_path):
+    from dizco_agent.planning.proposer_only import ProposerOnlyPolicy
+    from dizco_envs import overcooked_v0
+    models = ablation_common.load_models("counter_circuit", tiny=True, need=("proposer",))
+    cfg = PlannerConfig(plan_steps=4, sampler=SamplerConfig(steps=2))
+    agent = ProposerOnlyPolicy("counter_circuit", models.proposer, cfg, RuntimeConfig(synchronous=True))
+    env = overcooked_v0.parallel_env(horizon=12)
+    obs, _ = env.reset(seed=0)
+    actions = [agent.act(obs["player_0"])]
+    for _ in range(11):
+        obs, *_ = env.step({"player_0": actions[-1], "player_1": 4})
+        actions.append(agent.act(obs["player_0"]))
+    assert agent.runtime.stats.plans == 3 and agent.runtime.stats.underruns == 0
+    assert agent.last_plan.shape == (32,) and all(0 <= a < 6 for a in actions)
+    assert np.array_equal(actions[8:], agent.last_plan[:4])
+    with pytest.raises(FileNotFoundError, match="--model proposer"):
+        ProposerOnlyPolicy.from_pretrained("counter_circuit", root=tmp_path)
+    with pytest.raises(ValueError, match="one kitchen per instance"):
+        agent.act_batch(np.zeros((2, 8, 5, 26), np.float32))
