@@ -19,8 +19,16 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 from torch import Tensor, nn
+
+
+def as_tensor(a, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    """Numpy arrays, lists or tensors -> a tensor of ``dtype`` on ``device`` (no copy when it fits)."""
+    if isinstance(a, np.ndarray):
+        a = torch.from_numpy(a)
+    return torch.as_tensor(a, dtype=dtype, device=device)
 
 
 class FourierFeatures(nn.Module):

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 from typing import Iterable, Mapping
 
-import numpy as np
 import torch
 from torch import Tensor, nn
 
@@ -29,13 +28,8 @@ from dizco_envs.overcooked.layouts import load_layout
 from dizco_envs.overcooked.lossless import NUM_CHANNELS
 
 from .diffusion import EDM, Condition, drop_mask, guided, sample
-from .nets import FourierFeatures, NoiseEmbedding, Normalizer, StateEncoder, TemporalUNet
+from .nets import as_tensor, FourierFeatures, NoiseEmbedding, Normalizer, StateEncoder, TemporalUNet
 
-
-def _tensor(a, dtype: torch.dtype, device: torch.device) -> Tensor:
-    if isinstance(a, np.ndarray):
-        a = torch.from_numpy(a)
-    return torch.as_tensor(a, dtype=dtype, device=device)
 
 
 class ActionProposer(nn.Module):
@@ -75,7 +69,7 @@ class ActionProposer(nn.Module):
 
     def embed_history(self, history: Tensor) -> Tensor:
         """(B, N + 1, W, Hg, 26) raw planes -> (B, cond_dim)."""
-        history = _tensor(history, torch.float32, self.device)
+        history = as_tensor(history, torch.float32, self.device)
         b, n = history.shape[:2]
         if n != self.cfg.history + 1:
             raise ValueError(f"history must hold {self.cfg.history + 1} states, got {n}")
@@ -87,7 +81,7 @@ class ActionProposer(nn.Module):
         null = self.rtg_null.expand(batch, -1)
         if rtg is None:
             return null
-        emb = self.rtg_embed(_tensor(rtg, torch.float32, self.device).expand(batch) / self.cfg.rtg_scale)
+        emb = self.rtg_embed(as_tensor(rtg, torch.float32, self.device).expand(batch) / self.cfg.rtg_scale)
         return emb if dropped is None else torch.where(dropped[:, None], null, emb)
 
     def net(self, x_in: Tensor, c_noise: Tensor, cond: Condition) -> Tensor:
@@ -118,7 +112,7 @@ class ActionProposer(nn.Module):
         b = hist.shape[0]
         hist = hist.repeat_interleave(n_samples, dim=0)
         if rtg is not None:
-            rtg = _tensor(rtg, torch.float32, self.device).expand(b).repeat_interleave(n_samples)
+            rtg = as_tensor(rtg, torch.float32, self.device).expand(b).repeat_interleave(n_samples)
         total = b * n_samples
         cond = Condition({"hist": hist, "rtg": self.embed_rtg(rtg, total)})
         if guidance is None or rtg is None:

@@ -37,7 +37,6 @@ from __future__ import annotations
 
 from typing import Iterable, Mapping
 
-import numpy as np
 import torch
 from torch import Tensor, nn
 
@@ -47,16 +46,11 @@ from dizco_envs.overcooked.layouts import load_layout
 from dizco_envs.overcooked.lossless import NUM_CHANNELS, base_planes
 
 from .diffusion import EDM, Condition, drop_ids, guided, sample
-from .nets import NoiseEmbedding, Normalizer, StateEncoder, TemporalUNet
+from .nets import as_tensor, NoiseEmbedding, Normalizer, StateEncoder, TemporalUNet
 
 NULL_ACTION = NUM_ACTIONS      # the learned "no plan given" action id
 GUIDED_CONDITIONS = ("actions", "partner")
 
-
-def _tensor(a, dtype: torch.dtype, device: torch.device) -> Tensor:
-    if isinstance(a, np.ndarray):
-        a = torch.from_numpy(a)
-    return torch.as_tensor(a, dtype=dtype, device=device)
 
 
 class WorldModel(nn.Module):
@@ -112,7 +106,7 @@ class WorldModel(nn.Module):
 
     def current_frame(self, state: Tensor) -> Tensor:
         """(B, W, Hg, 26) raw -> (B, 1, C_dyn, W, Hg): s_t's normalised dynamic planes, the origin of x."""
-        s = self.normalizer.normalize(_tensor(state, torch.float32, self.device))[..., self.dynamic]
+        s = self.normalizer.normalize(as_tensor(state, torch.float32, self.device))[..., self.dynamic]
         return s.permute(0, 3, 1, 2).unsqueeze(1)
 
     def decode_planes(self, x: Tensor) -> Tensor:
@@ -133,12 +127,12 @@ class WorldModel(nn.Module):
         b = state.shape[0]
         dev = self.device
         if state_embedding is None:
-            state_embedding = self.state_encoder(self.normalizer.normalize(_tensor(state, torch.float32, dev)))
+            state_embedding = self.state_encoder(self.normalizer.normalize(as_tensor(state, torch.float32, dev)))
         if actions is None:
             actions = torch.full((b, self.cfg.horizon), NULL_ACTION, dtype=torch.long, device=dev)
         if partner is None:
             partner = torch.full((b,), self.cfg.num_partners, dtype=torch.long, device=dev)
-        actions, partner = _tensor(actions, torch.long, dev), _tensor(partner, torch.long, dev)
+        actions, partner = as_tensor(actions, torch.long, dev), as_tensor(partner, torch.long, dev)
         if actions.shape != (b, self.cfg.horizon):
             raise ValueError(f"actions must be (B, H) = {(b, self.cfg.horizon)}, got {tuple(actions.shape)}")
         if partner.min() < 0 or partner.max() > self.cfg.num_partners:
@@ -181,7 +175,7 @@ class WorldModel(nn.Module):
         on the result to get integer planes.
         """
         dev = self.device
-        state = _tensor(state, torch.float32, dev)
+        state = as_tensor(state, torch.float32, dev)
         given = {"actions": actions, "partner": partner}
         names = list(guidance or {})
         unknown = set(names) - set(GUIDED_CONDITIONS)

@@ -13,8 +13,6 @@ a pot holding its third ingredient starts cooking and every cooking soup advance
 """
 from __future__ import annotations
 
-import numpy as np
-
 try:
     from numba import njit
 except ImportError:   # pragma: no cover - numba is a dependency; this keeps the rules runnable

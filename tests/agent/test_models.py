@@ -40,12 +40,6 @@ def tiny_proposer(layout: str = "counter_circuit", **kw) -> ProposerConfig:
     return ProposerConfig(**{**base, **kw})
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
 
 
 class SyntheticWindows:

@@ -114,15 +114,6 @@ def test_ground_plan_follows_a_real_trajectory(rollouts):
     assert plan.states.equal(real).all()
 
 
-@pytest.fixture(scope="module")
-def one_thread():
-    import torch
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)     # tiny MLPs: extra threads only contend with other processes
-    yield
-    torch.set_num_threads(threads)
-
-
 PARTNERS = [PartnerEntry("scripted_dish_runner", 7), PartnerEntry("scripted_noisy", 2),
             PartnerEntry("sp_s0_init", 4), PartnerEntry("bc_train", 0)]
 
@@ -146,7 +137,7 @@ def _history(layout: str, partner: str, steps: int, seed: int):
 
 
 @pytest.mark.parametrize("true_index", [0, 2, 3])
-def test_partner_posterior_concentrates_on_the_generator(one_thread, true_index):
+def test_partner_posterior_concentrates_on_the_generator(true_index):
     layout = "counter_circuit"
     inf = PartnerInference(layout, PARTNERS, InferenceConfig(window=60, top_k=2))
     np.testing.assert_allclose(inf.posterior(), 0.25)

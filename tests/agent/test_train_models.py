@@ -1,11 +1,9 @@
 """End to end: a tiny dataset, a few training steps of both models, export, and planning with them."""
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from baselines.registry import PartnerEntry
-from dizco_agent import policy as policy_mod
 from dizco_agent import train_models
 from dizco_agent.config import DataConfig
 from dizco_agent.dataset import generate

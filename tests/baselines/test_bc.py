@@ -29,12 +29,6 @@ NAMES = ("bc_train", "human_proxy")
 FAST = BCConfig(epochs=3, seed=0)
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
 
 
 @pytest.fixture(scope="module")
