@@ -159,16 +159,18 @@ class HighwayMergeParallelEnv(ParallelEnv):
 
 def parallel_env(n_vehicles: int = 2, idm_vehicles: tuple[int, ...] | str = "none",
                  idm_agents: tuple[int, ...] | str = "none", ramp_vehicle: float | bool = True,
-                 horizon: int = 40, observed_vehicles: int = 5,
+                 horizon: int = 40, observed_vehicles: int = 5, randomize_ego: bool = False,
                  render_mode: str | None = None) -> HighwayMergeParallelEnv:
     """The merge road with ``n_vehicles`` vehicles; bad values raise ``ValueError`` naming the problem.
 
     ``idm_vehicles``: IDM/MOBIL traffic (not agents) - ``"none"``, ``"others"`` (all but vehicle 0),
     or indices. ``idm_agents``: agents driven by IDM/MOBIL whose actions are ignored (to score
     highway-env's driver). ``ramp_vehicle``: probability (or bool) that vehicle 1 starts on the ramp.
+    ``randomize_ego``: vehicle 0 starts on a random lane and speed instead of merge-v0's spot.
     """
     cfg = MergeConfig(n_vehicles=n_vehicles, idm_vehicles=idm_vehicles, idm_agents=idm_agents,
-                      ramp_vehicle=ramp_vehicle, horizon=horizon, observed_vehicles=observed_vehicles)
+                      ramp_vehicle=ramp_vehicle, horizon=horizon, observed_vehicles=observed_vehicles,
+                      randomize_ego=randomize_ego)
     return HighwayMergeParallelEnv(cfg, render_mode=render_mode)
 
 
@@ -205,8 +207,9 @@ class SingleAgentMergeEnv(gym.Env):
 
 
 def single_agent_env(n_vehicles: int = 2, ramp_vehicle: float | bool = True, horizon: int = 40,
-                     observed_vehicles: int = 5, render_mode: str | None = None) -> SingleAgentMergeEnv:
+                     observed_vehicles: int = 5, randomize_ego: bool = False,
+                     render_mode: str | None = None) -> SingleAgentMergeEnv:
     """vehicle_0 as a gymnasium env among N - 1 IDM/MOBIL drivers (the setting SB3 PPO trains in)."""
     return SingleAgentMergeEnv(parallel_env(n_vehicles, idm_vehicles="others", ramp_vehicle=ramp_vehicle,
                                             horizon=horizon, observed_vehicles=observed_vehicles,
-                                            render_mode=render_mode))
+                                            randomize_ego=randomize_ego, render_mode=render_mode))

@@ -9,7 +9,10 @@ discrete meta-actions) or by highway-env's own IDM/MOBIL driver (``IDMVehicle``)
 
 Scene layout (deterministic given the seed):
 
-- vehicle 0 starts where merge-v0's ego does: highway lane 1 at x = 30 m, 30 m/s;
+- vehicle 0 starts where merge-v0's ego does: highway lane 1 at x = 30 m, 30 m/s; with
+  ``randomize_ego`` on a random highway lane at x = 30 +- 10 m, 20..30 m/s instead (training
+  data: a car that wants to change lane or speed and is sometimes blocked teaches a
+  two-vehicle model when NOT to move, which is what composing it over N vehicles needs);
 - with ``ramp_vehicle`` (a probability; True = 1) vehicle 1 starts on the access ramp at
   x ~ 110 +- 20 m, ~20 m/s (merge-v0's merging car, jittered so that episodes differ);
 - every other vehicle starts on a random highway lane at x in [0, 180] m, at least 15 m from
@@ -93,6 +96,7 @@ class MergeConfig:
     ramp_vehicle: float | bool = True        # probability that vehicle 1 starts on the ramp
     horizon: int = 40                        # decisions (s) before truncation; ~12 needed at 30 m/s
     observed_vehicles: int = 5               # Kinematics rows (highway-env's default)
+    randomize_ego: bool = False              # vehicle 0 on a random lane / speed (see module doc)
 
     def __post_init__(self):
         n = self.n_vehicles
@@ -115,6 +119,8 @@ class MergeConfig:
             raise ValueError("ramp_vehicle needs n_vehicles >= 2 (vehicle 1 is the merging car); "
                              "pass ramp_vehicle=False for a lone ego")
         object.__setattr__(self, "ramp_vehicle", p)
+        if not isinstance(self.randomize_ego, (bool, np.bool_)):
+            raise ValueError(f"randomize_ego must be a bool, got {self.randomize_ego!r}")
         for name, lo in (("horizon", 1), ("observed_vehicles", 1)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
@@ -155,10 +161,16 @@ class MergeScenario(MergeEnv):
             cls = IDMVehicle if drivers[i] == "idm" else MDPVehicle
             return cls(road, position, speed=speed)
 
-        fleet = [make(0, EGO_LANE, EGO_X, EGO_SPEED)]
+        # Always draw the same numbers in the same order, so a seed fixes the scene (and
+        # switching randomize_ego moves other cars only where the 15 m spawn rule now differs).
+        ego_lane, ego_dx, ego_speed = int(rng.integers(2)), rng.uniform(-10.0, 10.0), rng.uniform(20.0, 30.0)
+        if cfg.randomize_ego:
+            lane_index, x0, v0 = ("a", "b", ego_lane), EGO_X + ego_dx, ego_speed
+        else:
+            lane_index, x0, v0 = EGO_LANE, EGO_X, EGO_SPEED
+        fleet = [make(0, lane_index, x0, v0)]
         spawned: dict[int, list[float]] = {0: [], 1: []}
-        spawned[EGO_LANE[2]].append(EGO_X)
-        # Always draw the same numbers in the same order, so a seed fixes the scene.
+        spawned[lane_index[2]].append(x0)
         ramp_draw = rng.random()
         ramp_x, ramp_speed = RAMP_X + rng.uniform(-20.0, 20.0), RAMP_SPEED + rng.uniform(-2.0, 2.0)
         self.ramp_start = cfg.n_vehicles >= 2 and ramp_draw < cfg.ramp_vehicle

@@ -1,0 +1,89 @@
+"""The model-free baseline of Fig. 6: SB3 PPO on vehicle_0 of the two-vehicle merge.
+
+Trained only on N = 2 (vehicle 1 on the ramp half of the time, vehicle_0 on a random lane and
+speed: the scenes of the expert data) and
+evaluated zero-shot on N = 2..8 like the world model. The observation is the Kinematics
+(V, 7) block, whose size does not depend on N, so the same network runs on any road.
+Hyper-parameters follow highway-env's SB3 PPO example (two 256-unit layers, lr 5e-4, gamma
+0.8, batch 64, 10 epochs).
+
+    python -m dizco_agent.driving.ppo --steps 100000 --out dizco_agent/driving/models/ppo_merge_n2.zip
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from dizco_envs import highway_merge_v0
+from dizco_envs.highway_merge_v0 import HighwayMergeParallelEnv, agent_index
+
+DEFAULT_PPO = Path(__file__).resolve().parent / "models" / "ppo_merge_n2.zip"
+
+
+def train_ppo(out: str | Path, steps: int = 100_000, seed: int = 0, n_envs: int = 4, ramp_vehicle: float = 0.5,
+              progress: bool = True):
+    """Train and save (``out``, an SB3 ``.zip``); returns the model."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+
+    vec = make_vec_env(lambda: highway_merge_v0.single_agent_env(n_vehicles=2, ramp_vehicle=ramp_vehicle,
+                                                                 randomize_ego=True),
+                       n_envs=n_envs, seed=seed)
+    batch = 64
+    model = PPO("MlpPolicy", vec, policy_kwargs={"net_arch": {"pi": [256, 256], "vf": [256, 256]}},
+                n_steps=batch * 12 // n_envs, batch_size=batch, n_epochs=10, learning_rate=5e-4, gamma=0.8,
+                seed=seed, device="cpu", verbose=0)
+    try:                    # SB3's progress bar needs the optional ``rich`` package
+        import rich  # noqa: F401
+    except ImportError:
+        progress = False
+    model.learn(total_timesteps=steps, progress_bar=progress)
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    model.save(str(out))
+    return model
+
+
+class PPODriver:
+    """A saved PPO policy as a driver: ``act(env, agent)`` on the agent's Kinematics observation."""
+
+    name = "ppo"
+
+    def __init__(self, path: str | Path = DEFAULT_PPO):
+        from stable_baselines3 import PPO
+        if not Path(path).exists():
+            raise FileNotFoundError(f"no PPO model at {path} (train one: python -m dizco_agent.driving.ppo)")
+        self.model = PPO.load(str(path), device="cpu")
+
+    def reset(self) -> None:
+        pass
+
+    def act(self, env: HighwayMergeParallelEnv, agent: str) -> int:
+        obs = env.scenario.observe(agent_index(agent))
+        if obs.shape != self.model.observation_space.shape:
+            raise ValueError(f"PPO model observes {self.model.observation_space.shape}, the env gives {obs.shape} "
+                             "(observed_vehicles must match training)")
+        action, _ = self.model.predict(obs, deterministic=True)
+        return int(np.asarray(action).item())
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m dizco_agent.driving.ppo", description="Train the PPO driving baseline.")
+    p.add_argument("--out", default=str(DEFAULT_PPO), help="SB3 .zip to write")
+    p.add_argument("--steps", type=int, default=100_000)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--n-envs", type=int, default=4)
+    p.add_argument("--no-progress", action="store_true")
+    a = p.parse_args(argv)
+    if a.steps < 1:
+        print("error: --steps must be positive", file=sys.stderr)
+        return 2
+    train_ppo(a.out, a.steps, a.seed, a.n_envs, progress=not a.no_progress)
+    print(f"saved {a.out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,248 @@
+"""Driving domain: the tree-search expert, expert windows, the trajectory world model, composition, planning."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from baselines.tree_search import OptimisticPlanner, TreeSearchConfig, TreeSearchExpert
+from dizco_agent.config import SamplerConfig
+from dizco_agent.driving import dataset as ds
+from dizco_agent.driving.planner import (DrivingPlannerConfig, WorldModelPlanner, inverse_plan,
+                                         select_conditions)
+from dizco_agent.driving.train import KIND, export_world_model, load_world_model
+from dizco_agent.driving.world_model import DrivingWorldModel, DrivingWorldModelConfig
+from dizco_agent.models.diffusion import guided
+from dizco_agent.train import CheckpointError, TrainConfig, train
+from dizco_envs import highway_merge_v0
+from dizco_envs.highway.scenario import simulate_alone
+
+TINY = DrivingWorldModelConfig(horizon=4, base_channels=8, channel_mults=(1, 2), cond_dim=16, batch_size=8)
+
+
+# ---------------------------------------------------------------- tree search
+
+
+def test_one_expansion_picks_the_best_immediate_reward():
+    env = highway_merge_v0.parallel_env(n_vehicles=3, idm_vehicles="others")
+    env.reset(seed=2)
+    planner = OptimisticPlanner(TreeSearchConfig(budget=5, gamma=0.7))
+    plan = planner.plan(env.scenario, 0)
+    # Budget 5 = one expansion: every available action is simulated once on its own copy.
+    assert planner.expansions == 1 and planner.env_steps == len(env.scenario.available_actions(0))
+    rewards = {}
+    for a in env.scenario.available_actions(0):
+        sc = env.scenario.clone()
+        sc.step_joint({0: a})
+        rewards[a] = float(np.clip(sc.merge_reward(0, a)[0], 0, 1))
+    best = max(sorted(rewards), key=lambda a: rewards[a])
+    assert plan == [best]
+    for a, child in planner.root.children.items():
+        assert child.lower == pytest.approx(rewards[a])
+        # Open leaves: every later reward could still be 1. A crash leaf: nothing more to come.
+        assert child.upper == pytest.approx(rewards[a] + (0 if child.done else 0.7 / 0.3))
+    assert any(not c.done for c in planner.root.children.values())
+    assert env.state()[0, 1] == 30.0                                   # the real road was not moved
+
+
+def test_planner_is_deterministic_and_values_terminal_nodes():
+    env = highway_merge_v0.parallel_env(n_vehicles=2, idm_vehicles="others")
+    env.reset(seed=0)
+    cfg = TreeSearchConfig(budget=10, gamma=0.7)
+    p1, p2 = OptimisticPlanner(cfg), OptimisticPlanner(cfg)
+    assert p1.plan(env.scenario, 0) == p2.plan(env.scenario, 0)
+    # A horizon one step away makes every child terminal: the tail is its last reward repeated.
+    p3 = OptimisticPlanner(TreeSearchConfig(budget=10, gamma=0.5))
+    p3.plan(env.scenario, 0, horizon=1)
+    assert p3.expansions == 1                                          # nothing left to expand
+    for child in p3.root.children.values():
+        assert child.done and child.lower == pytest.approx(child.reward * 2) == pytest.approx(child.upper)
+
+
+def test_expert_drives_a_short_episode_and_reuses_its_tree():
+    env = highway_merge_v0.parallel_env(n_vehicles=2, idm_vehicles="others", horizon=3)
+    env.reset(seed=1)
+    expert = TreeSearchExpert(TreeSearchConfig(budget=10, reuse_subtree=True))
+    expert.reset()
+    a = expert.act(env, "vehicle_0")
+    child = expert.planner.root.children[a]
+    env.step({"vehicle_0": a})
+    expert.act(env, "vehicle_0")
+    assert expert.planner.root is child                                # same state: subtree kept
+
+
+@pytest.mark.parametrize("kwargs, message", [({"budget": 4}, "budget"), ({"gamma": 1.0}, "gamma"),
+                                             ({"crash_value": -1}, "crash_value"), ({"partner_action": 7}, "partner")])
+def test_tree_search_config_errors(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        TreeSearchConfig(**kwargs)
+
+
+# ---------------------------------------------------------------- expert data
+
+
+def test_collect_is_resumable_and_windows_are_padded(tmp_path):
+    cfg = ds.ExpertDataConfig(episodes=2, budget=5, horizon=3, seed=0)
+    ds.collect(tmp_path, cfg, progress=False)
+    stamp = (tmp_path / "episodes" / "ep_00000.npz").stat().st_mtime_ns
+    ds.collect(tmp_path, ds.ExpertDataConfig(episodes=3, budget=5, horizon=3, seed=0), progress=False)
+    assert (tmp_path / "episodes" / "ep_00000.npz").stat().st_mtime_ns == stamp     # not redone
+    eps = ds.load_episodes(tmp_path)
+    assert len(eps) == 3 and eps[0]["states"].shape == (4, 2, 7) and eps[0]["actions"].shape == (3,)
+    assert str(eps[0]["end"]) == "horizon"
+    with pytest.raises(ValueError, match="holds expert data made with"):
+        ds.collect(tmp_path, ds.ExpertDataConfig(episodes=3, budget=10, horizon=3), progress=False)
+    w = ds.DrivingWindows(eps, horizon=4)
+    assert len(w) == 9 and w.get_batch(np.arange(2))["future"].shape == (2, 4, 7)
+    first = w[0]
+    np.testing.assert_allclose(first["future"][0], eps[0]["states"][1, 0])
+    assert json.loads((tmp_path / "manifest.json").read_text())["config"]["budget"] == 5
+
+
+def test_future_padding_rules():
+    track = np.zeros((3, 7), np.float32)
+    track[:, 0], track[:, 1], track[:, 3] = 1, [0, 10, 20], 10.0
+    drive_on = ds._future(track, 1, 3, crashed=False)
+    np.testing.assert_allclose(drive_on[:, 1], [20, 30, 40])           # constant velocity past the end
+    held = ds._future(track, 1, 3, crashed=True)
+    np.testing.assert_allclose(held[:, 1], [20, 20, 20])
+
+
+def test_crashed_episodes_are_left_out_by_default():
+    ep = {"states": np.ones((3, 2, 7), np.float32), "actions": np.ones(2, np.int64), "end": np.asarray("crash")}
+    assert len(ds.DrivingWindows([ep], 2, include_crashes=True)) == 2
+    with pytest.raises(ValueError, match="no windows"):
+        ds.DrivingWindows([ep], 2)
+
+
+# ---------------------------------------------------------------- world model and composition
+
+
+def _scene(B=2, K=3, seed=0):
+    g = np.random.default_rng(seed)
+    ego = np.tile(np.array([1, 30, 4, 30, 0, 1, 0], np.float32), (B, 1))
+    ego[:, 1] += g.uniform(0, 100, B)
+    others = np.tile(np.array([1, 60, 0, 28, 0, 1, 0], np.float32), (B, K, 1))
+    others[..., 1] += g.uniform(-30, 80, (B, K))
+    return torch.tensor(ego), torch.tensor(others)
+
+
+def _fitted_model(seed=0):
+    torch.manual_seed(seed)
+    model = DrivingWorldModel(TINY)
+    ego, others = _scene(16, 1, seed)
+    fut = ego[:, None].repeat(1, TINY.horizon, 1)
+    fut[..., 1] += torch.arange(1, TINY.horizon + 1) * 30.0
+    model.fit_normalizer([{"ego": ego, "other": others[:, 0], "future": fut}])
+    return model, {"ego": ego, "other": others[:, 0], "future": fut}
+
+
+def test_loss_is_finite_and_trains():
+    model, batch = _fitted_model()
+    loss = model.loss(batch)
+    loss.backward()
+    assert torch.isfinite(loss) and model.unet.out.weight.grad is not None
+
+
+def test_composition_is_eq5_in_one_batched_forward():
+    model, _ = _fitted_model()
+    model.eval()
+    ego, others = _scene(B=2, K=3)
+    conds = [model.condition(ego, None)] + [model.condition(ego, others[:, k]) for k in range(3)]
+    x, sigma = torch.randn(2, TINY.horizon, 7), torch.full((2,), 1.3)
+    calls = []
+    hook = model.unet.register_forward_hook(lambda m, i, o: calls.append(i[0].shape[0]))
+    with torch.no_grad():
+        composed = guided(model.denoise, x, sigma, conds, [1.0, 1.0, 1.0])
+    assert calls == [8]                                                # (K + 1) x B rows, one call
+    with torch.no_grad():
+        d_u = model.denoise(x, sigma, conds[0])
+        expected = d_u + sum(model.denoise(x, sigma, c) - d_u for c in conds[1:])
+    hook.remove()
+    torch.testing.assert_close(composed, expected, atol=1e-5, rtol=1e-4)
+    # One vehicle at weight 1 is the plain conditional model (the "nearest" planner).
+    with torch.no_grad():
+        torch.testing.assert_close(guided(model.denoise, x, sigma, conds[:2], [1.0]), model.denoise(x, sigma, conds[1]))
+
+
+def test_sample_shapes_and_determinism():
+    model, _ = _fitted_model()
+    ego, others = _scene(B=2, K=3)
+    cfg = SamplerConfig(steps=2)
+    a = model.sample(ego, others, n=3, sampler=cfg, generator=torch.Generator().manual_seed(1))
+    b = model.sample(ego, others, n=3, sampler=cfg, generator=torch.Generator().manual_seed(1))
+    assert a.shape == (2, 3, TINY.horizon, 7) and torch.equal(a, b)
+    assert model.sample(ego, others[:, :0], n=1, sampler=cfg).shape == (2, 1, TINY.horizon, 7)   # K = 0
+    with pytest.raises(ValueError, match="guidance weights"):
+        model.sample(ego, others, weights=[1.0], sampler=cfg)
+
+
+def test_config_checks_the_horizon():
+    with pytest.raises(ValueError, match="divisible"):
+        DrivingWorldModelConfig(horizon=6, channel_mults=(1, 2, 4))
+
+
+# ---------------------------------------------------------------- planner
+
+
+def test_select_conditions_orders_by_distance():
+    state = np.zeros((4, 7), np.float32)
+    state[:, 0] = 1
+    state[:, 1] = [100, 180, 90, 400]
+    state[2, 0] = 1
+    got = select_conditions(state, 0, "composed", 200.0)
+    np.testing.assert_array_equal(got[:, 1], [90, 180])                # nearest first, far one dropped
+    assert select_conditions(state, 0, "nearest", 200.0)[:, 1].tolist() == [90]
+
+
+def test_inverse_planner_recovers_simulated_actions():
+    env = highway_merge_v0.parallel_env(n_vehicles=2, idm_vehicles="others")
+    env.reset(seed=0)
+    env.step({"vehicle_0": 4})                                         # slow down: every action available
+    v = env.scenario.fleet[0]
+    actions = env.scenario.available_actions(0)
+    assert set(actions) >= {1, 3, 4}
+    for a in actions:
+        assert inverse_plan(v, simulate_alone(v, [a])[0], actions) == a
+    # simulate_alone leaves the real vehicle untouched and matches the real step when nothing is near.
+    before = env.state()[0].copy()
+    outcome = simulate_alone(v, [3])[0]
+    np.testing.assert_array_equal(env.state()[0], before)
+    env.step({"vehicle_0": 3})
+    np.testing.assert_allclose(env.state()[0], outcome, atol=1e-4)
+
+
+@pytest.mark.parametrize("mode", ["composed", "nearest"])
+def test_one_planning_step(mode):
+    model, _ = _fitted_model()
+    planner = WorldModelPlanner(model, DrivingPlannerConfig(mode=mode, samples=2, sampler=SamplerConfig(steps=2)))
+    env = highway_merge_v0.parallel_env(n_vehicles=4, idm_vehicles="others")
+    env.reset(seed=0)
+    a = planner.act(env, "vehicle_0")
+    assert a in env.scenario.available_actions(0)
+    assert planner.last_prediction.shape == (2, TINY.horizon, 7)
+    planner.reset()
+    assert planner.act(env, "vehicle_0") == a                          # reseeded: same decision
+    with pytest.raises(ValueError, match="unknown planner mode"):
+        DrivingPlannerConfig(mode="mean")
+
+
+# ---------------------------------------------------------------- training, export, loading
+
+
+def test_train_export_load_roundtrip(tmp_path):
+    model, batch = _fitted_model()
+    windows = type("W", (), {"__len__": lambda s: 16,
+                             "get_batch": lambda s, i: {k: v[torch.as_tensor(i)].numpy() for k, v in batch.items()}})()
+    trained = train(KIND, TINY, windows, tmp_path / "run", TrainConfig(steps=3, progress=False, checkpoint_every=2))
+    stem = export_world_model(trained, tmp_path / "wm", command="test")
+    loaded, meta = load_world_model(stem)
+    assert meta["kind"] == KIND and loaded.cfg == TINY
+    torch.testing.assert_close(loaded.probe_sample(), trained.probe_sample(), atol=0.05, rtol=0)
+    (tmp_path / "wm.safetensors").write_bytes(b"broken")
+    with pytest.raises(CheckpointError, match="corrupt"):
+        load_world_model(stem)
+    with pytest.raises(CheckpointError, match="missing"):
+        load_world_model(tmp_path / "nothing")

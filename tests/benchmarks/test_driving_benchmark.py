@@ -1,0 +1,56 @@
+"""``python -m benchmarks.driving`` on tiny budgets: every method, the JSON schema, the plot, resuming."""
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from benchmarks import driving
+from dizco_agent.driving.train import export_world_model
+from dizco_agent.driving.world_model import DrivingWorldModel, DrivingWorldModelConfig
+
+KEYS = {"method", "n_vehicles", "reward", "reward_se", "distance", "speed", "collision_rate", "episodes"}
+
+
+@pytest.fixture(scope="module")
+def models(tmp_path_factory):
+    root = tmp_path_factory.mktemp("driving_models")
+    torch.manual_seed(0)
+    wm = export_world_model(DrivingWorldModel(DrivingWorldModelConfig(horizon=4, base_channels=8, cond_dim=16)),
+                            root / "wm", command="test")
+    from stable_baselines3 import PPO
+    from dizco_envs import highway_merge_v0
+    ppo = PPO("MlpPolicy", highway_merge_v0.single_agent_env(n_vehicles=2), n_steps=64, batch_size=32, device="cpu")
+    ppo.save(str(root / "ppo.zip"))
+    return wm, root / "ppo.zip"
+
+
+def test_all_methods_json_png_and_resume(tmp_path, models, monkeypatch):
+    wm, ppo = models
+    out, png = tmp_path / "driving.json", tmp_path / "driving.png"
+    args = ["--n-vehicles", "2,3", "--episodes", "2", "--horizon", "3", "--budget", "5", "--samples", "1",
+            "--sampler-steps", "1", "--world-model", str(wm), "--ppo", str(ppo), "--json", str(out),
+            "--png", str(png), "--no-progress"]
+    assert driving.main(args) == 0
+    rows = json.loads(out.read_text())["rows"]
+    assert {(r["method"], r["n_vehicles"]) for r in rows} == {(m, n) for m in driving.METHODS for n in (2, 3)}
+    for r in rows:
+        assert KEYS <= set(r) and r["episodes"] == 2 and 0 <= r["collision_rate"] <= 1 and r["speed"] > 0
+    assert png.stat().st_size > 10_000
+    # A rerun with the same file keeps the finished rows instead of playing them again.
+    monkeypatch.setattr(driving, "run_episode", lambda *a, **k: pytest.fail("finished rows were replayed"))
+    assert driving.main(args) == 0
+
+
+def test_idm_row_is_highway_env_driving():
+    eps = [driving.run_episode(driving.IDMDriver(), 2, seed, horizon=4) for seed in (0, 1)]
+    row = driving.summarise("idm", 2, eps)
+    assert row["collision_rate"] == 0 and row["reward_se"] >= 0 and row["distance"] > 50
+
+
+@pytest.mark.parametrize("argv, message", [(["--n-vehicles", "11"], "n_vehicles"),
+                                           (["--methods", "ppo", "--ppo", "missing.zip"], "no PPO model")])
+def test_bad_arguments(argv, message, capsys):
+    assert driving.main(argv + ["--no-progress"]) == 2
+    assert message in capsys.readouterr().err
