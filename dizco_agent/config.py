@@ -15,7 +15,8 @@ Shape glossary (used across ``dizco_agent``; W, H = grid width, height; C = 26 l
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
 
 from dizco_envs.overcooked.lossless import NUM_CHANNELS, STATIC
 
@@ -110,3 +111,18 @@ class RuntimeConfig:
     replan_threshold: int = 4          # re-plan when fewer actions than this remain
     synchronous: bool = False          # True: plan in the caller's thread (offline evaluation)
     fallback_action: int = 4           # STAY when the queue is empty
+
+
+def planner_and_runtime(overrides: dict[str, Any], extra: tuple[str, ...] = (),
+                        what: str = "DiZCo setting") -> tuple[PlannerConfig, RuntimeConfig]:
+    """Split keyword overrides into a PlannerConfig and a RuntimeConfig (``extra`` names are
+    allowed and left to the caller); an unknown name is an error that lists the valid ones."""
+    planner_fields = {f.name for f in fields(PlannerConfig)}
+    runtime_fields = {f.name for f in fields(RuntimeConfig)}
+    unknown = set(overrides) - planner_fields - runtime_fields - set(extra)
+    if unknown:
+        raise ValueError(f"unknown {what}(s) {sorted(unknown)}; planner: {sorted(planner_fields)}, "
+                         f"runtime: {sorted(runtime_fields)}")
+    planner = replace(PlannerConfig(), **{k: v for k, v in overrides.items() if k in planner_fields})
+    runtime = replace(RuntimeConfig(), **{k: v for k, v in overrides.items() if k in runtime_fields})
+    return planner, runtime

@@ -19,7 +19,7 @@ Shapes: see ``dizco_agent.config``.
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import fields, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +32,7 @@ from dizco_envs.overcooked.layouts import load_layout
 from dizco_envs.overcooked.observations import ObsType
 from dizco_envs.overcooked_v0 import AGENTS
 
-from .config import PlannerConfig, RuntimeConfig
+from .config import PlannerConfig, RuntimeConfig, planner_and_runtime
 from .dataset import dynamic_planes
 from .planning.inverse_dynamics import InverseDynamics
 from .planning.reward import PlaneReward
@@ -131,14 +131,7 @@ class DizcoPolicy(PolicyBase):
         """The shipped world model and proposer for ``layout``; ``overrides`` set PlannerConfig /
         RuntimeConfig fields (e.g. ``num_candidates=10, sims_per_candidate=5, synchronous=True``)."""
         from .train import load_model
-        planner_fields = {f.name for f in fields(PlannerConfig)}
-        runtime_fields = {f.name for f in fields(RuntimeConfig)}
-        unknown = set(overrides) - planner_fields - runtime_fields - {"oracle_partner"}
-        if unknown:
-            raise ValueError(f"unknown DiZCo setting(s) {sorted(unknown)}; planner: {sorted(planner_fields)}, "
-                             f"runtime: {sorted(runtime_fields)}")
-        planner = replace(PlannerConfig(), **{k: v for k, v in overrides.items() if k in planner_fields})
-        runtime = replace(RuntimeConfig(), **{k: v for k, v in overrides.items() if k in runtime_fields})
+        planner, runtime = planner_and_runtime(overrides, extra=("oracle_partner",))
         folder = (root or CHECKPOINTS) / layout
         device = str(pick_device(planner.device))
         if not (folder / "world_model.json").exists():

@@ -20,7 +20,7 @@ Shapes: observations (W, H, 26) lossless, ego first; history (N+1, W, H, 26); pl
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import fields, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -31,7 +31,7 @@ from dizco_envs.overcooked.layouts import load_layout
 from dizco_envs.overcooked.observations import ObsType
 from dizco_envs.overcooked_v0 import AGENTS
 
-from ..config import PlannerConfig, RuntimeConfig
+from ..config import PlannerConfig, RuntimeConfig, planner_and_runtime
 from ..policy import CHECKPOINTS, LearnedProposer, pick_device
 from ..runtime import AgentRuntime
 
@@ -64,14 +64,7 @@ class ProposerOnlyPolicy(PolicyBase):
                         **overrides: Any) -> "ProposerOnlyPolicy":
         """The shipped proposer for ``layout``; ``overrides`` set PlannerConfig / RuntimeConfig fields."""
         from ..train import load_model
-        planner_fields = {f.name for f in fields(PlannerConfig)}
-        runtime_fields = {f.name for f in fields(RuntimeConfig)}
-        unknown = set(overrides) - planner_fields - runtime_fields
-        if unknown:
-            raise ValueError(f"unknown setting(s) {sorted(unknown)}; planner: {sorted(planner_fields)}, "
-                             f"runtime: {sorted(runtime_fields)}")
-        planner = replace(PlannerConfig(), **{k: v for k, v in overrides.items() if k in planner_fields})
-        runtime = replace(RuntimeConfig(), **{k: v for k, v in overrides.items() if k in runtime_fields})
+        planner, runtime = planner_and_runtime(overrides, what="setting")
         folder = (root or CHECKPOINTS) / layout
         if not (folder / "proposer.json").exists():
             raise FileNotFoundError(f"no shipped DiZCo proposer for layout {layout!r} (looked in {folder.name}/); "
