@@ -35,12 +35,13 @@ import torch.nn.functional as F
 from safetensors.torch import load_file, save_file
 from torch import nn
 
+from dizco_envs.atomic_file import atomic_write
 from dizco_envs.overcooked.constants import NUM_ACTIONS
 from dizco_envs.overcooked.layouts import load_layout
 from dizco_envs.overcooked.observations import ObsType
 
 from . import gamma_data as gd
-from .neural import CheckpointError, _atomic_write
+from .neural import CheckpointError
 from .policy import PolicyBase
 
 CHECKPOINTS = Path(__file__).resolve().parent / "checkpoints"
@@ -168,9 +169,9 @@ def save_vae(model: GammaVAE, meta: dict[str, Any], stem: Path, bank: tuple[np.n
         tensors["z_bank_mu"] = torch.from_numpy(bank[0]).to(torch.float16)
         tensors["z_bank_std"] = torch.from_numpy(bank[1]).to(torch.float16)
     stem = Path(stem)
-    _atomic_write(stem.with_suffix(".safetensors"), lambda p: save_file(tensors, p))
+    atomic_write(stem.with_suffix(".safetensors"), lambda p: save_file(tensors, p))
     text = json.dumps(meta, indent=1, default=list)
-    _atomic_write(stem.with_suffix(".json"), lambda p: Path(p).write_text(text))
+    atomic_write(stem.with_suffix(".json"), lambda p: Path(p).write_text(text))
     return stem
 
 

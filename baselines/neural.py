@@ -7,8 +7,6 @@ Loading checks the metadata against the requested layout so a mismatch fails lou
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -18,6 +16,7 @@ import torch
 from safetensors.torch import load_file, save_file
 from torch import nn
 
+from dizco_envs.atomic_file import atomic_write
 from dizco_envs.overcooked.observations import ObsType
 
 from .policy import PolicyBase
@@ -62,25 +61,14 @@ class ActorMeta:
     format_version: int = FORMAT_VERSION
 
 
-def _atomic_write(path: Path, write) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    os.close(fd)
-    try:
-        write(tmp)
-        os.chmod(tmp, 0o644)   # mkstemp makes files private; checkpoints are shipped data
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
 
 
 def save_actor(actor: MlpActor, meta: ActorMeta, path_stem: Path) -> None:
     path_stem = Path(path_stem)
     tensors = {k: v.detach().to(torch.float16).contiguous() for k, v in actor.state_dict().items()}
-    _atomic_write(path_stem.with_suffix(".safetensors"), lambda p: save_file(tensors, p))
+    atomic_write(path_stem.with_suffix(".safetensors"), lambda p: save_file(tensors, p))
     text = json.dumps(meta.__dict__, indent=1, default=list)
-    _atomic_write(path_stem.with_suffix(".json"), lambda p: Path(p).write_text(text))
+    atomic_write(path_stem.with_suffix(".json"), lambda p: Path(p).write_text(text))
 
 
 def load_actor(path_stem: Path, layout: str | None = None) -> tuple[MlpActor, ActorMeta]:

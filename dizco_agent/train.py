@@ -26,14 +26,12 @@ from __future__ import annotations
 import copy
 import dataclasses
 import json
-import os
 import shlex
 import sys
-import tempfile
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import torch
@@ -44,6 +42,7 @@ from torch.utils.data import default_collate
 from dizco_agent.config import ProposerConfig, WorldModelConfig
 from dizco_agent.models.proposer import ActionProposer
 from dizco_agent.models.world_model import WorldModel
+from dizco_envs.atomic_file import atomic_write
 from dizco_envs.overcooked.layouts import load_layout
 
 FORMAT_VERSION = 1
@@ -94,23 +93,11 @@ def config_from_dict(cls: type, raw: dict[str, Any]) -> Any:
     return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in raw.items()})
 
 
-def _atomic_write(path: Path, write: Callable[[str], None]) -> None:
-    """Write through a temp file in the same folder and rename, so readers never see half a file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    os.close(fd)
-    try:
-        write(tmp)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
 
 
 def _write_json(path: Path, obj: dict[str, Any]) -> None:
     text = json.dumps(obj, indent=1)
-    _atomic_write(path, lambda p: Path(p).write_text(text))
+    atomic_write(path, lambda p: Path(p).write_text(text))
 
 
 def get_batch(dataset, indices: torch.Tensor) -> dict[str, Any]:
@@ -146,8 +133,8 @@ def _save_checkpoint(run_dir: Path, model: nn.Module, ema: nn.Module, opt: torch
     stem = _ckpt_stem(run_dir, meta["step"])
     tensors = {f"model.{k}": v.detach().float().contiguous() for k, v in model.state_dict().items()}
     tensors.update({f"ema.{k}": v.detach().float().contiguous() for k, v in ema.state_dict().items()})
-    _atomic_write(stem.with_suffix(".safetensors"), lambda p: save_file(tensors, p))
-    _atomic_write(stem.with_suffix(".pt"), lambda p: torch.save(opt.state_dict(), p))
+    atomic_write(stem.with_suffix(".safetensors"), lambda p: save_file(tensors, p))
+    atomic_write(stem.with_suffix(".pt"), lambda p: torch.save(opt.state_dict(), p))
     _write_json(stem.with_suffix(".json"), meta)                   # last: marks the checkpoint complete
     old = sorted((run_dir / "checkpoints").glob("step_*.json"))[:-keep] if keep > 0 else []
     for j in old:
@@ -166,7 +153,7 @@ def _plot_losses(path: Path, losses: list[list[float]], title: str) -> None:
     ax.plot([s for s, _ in losses], [v for _, v in losses])
     ax.set(xlabel="step", ylabel="EDM loss", yscale="log", title=title)
     fig.tight_layout()
-    _atomic_write(path, lambda p: fig.savefig(p, format="png", dpi=100))
+    atomic_write(path, lambda p: fig.savefig(p, format="png", dpi=100))
     plt.close(fig)
 
 
@@ -268,7 +255,7 @@ def export_model(model: nn.Module, kind: str, path_stem: str | Path, command: st
             "probe_max_abs_diff": diff, "num_parameters": sum(p.numel() for p in model.parameters()),
             "normalizer": {"lo": state["normalizer.lo"].tolist(), "hi": state["normalizer.hi"].tolist()},
             "command": shlex.join(sys.argv) if command is None else command, **(extra or {})}
-    _atomic_write(path_stem.with_suffix(".safetensors"), lambda p: save_file(state, p))
+    atomic_write(path_stem.with_suffix(".safetensors"), lambda p: save_file(state, p))
     _write_json(path_stem.with_suffix(".json"), meta)
     return path_stem
 

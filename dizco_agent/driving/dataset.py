@@ -35,7 +35,8 @@ from typing import Sequence
 import numpy as np
 
 from baselines.tree_search import TreeSearchConfig, TreeSearchExpert
-from dizco_agent.train import _atomic_write, _write_json
+from dizco_agent.train import _write_json
+from dizco_envs.atomic_file import atomic_write
 from dizco_envs import highway_merge_v0
 
 EGO = "vehicle_0"
@@ -110,7 +111,7 @@ def collect(out_dir: str | Path, cfg: ExpertDataConfig = ExpertDataConfig(), pro
     expert = TreeSearchExpert(TreeSearchConfig(budget=cfg.budget, gamma=cfg.gamma))
     for k in todo:
         ep = play_episode(cfg, k, expert)
-        _atomic_write(_episode_path(out, k), lambda p: _save_npz(p, ep))
+        atomic_write(_episode_path(out, k), lambda p: _save_npz(p, ep))
         bar.update(1)
         bar.set_postfix(end=str(ep["end"]), steps=len(ep["actions"]))
     bar.close()
