@@ -66,8 +66,8 @@ def load_models(layout: str, tiny: bool, device: str = "auto",
     dev = str(pick_device(device))
     if tiny:
         torch.manual_seed(0)
-        world = WorldModel(WorldModelConfig(layout=layout, num_partners=tiny_num_partners(layout), base_channels=16,
-                                            frame_embed=16, cond_dim=32, action_embed=8)).to(dev).eval()
+        world = WorldModel(WorldModelConfig(layout=layout, num_partners=tiny_num_partners(layout), hidden_channels=16,
+                                            blocks=2, cond_dim=32, action_embed=4)).to(dev).eval()
         proposer = ActionProposer(ProposerConfig(layout=layout, base_channels=16, cond_dim=32,
                                                  state_embed=16)).to(dev).eval()
         return Models(world if "world_model" in need else None, proposer if "proposer" in need else None,
@@ -213,6 +213,8 @@ def add_planner(parser: argparse.ArgumentParser, partner_mode: bool = True) -> N
     parser.add_argument("--sims", type=int, default=d.sims_per_candidate, help="J")
     parser.add_argument("--plan-steps", type=int, default=d.plan_steps, help="H_plan")
     parser.add_argument("--reward-to-go", type=float, default=d.reward_to_go)
+    parser.add_argument("--reward-shaping", type=float, default=d.reward_shaping,
+                        help="weight of the potting / soup-pickup shaping term in R (0: team reward only)")
     parser.add_argument("--sampler-steps", type=int, default=d.sampler.steps)
     if partner_mode:
         parser.add_argument("--partner-mode", default=d.partner_mode, choices=("unconditional", "infer"))
@@ -222,7 +224,7 @@ def planner_from(args: argparse.Namespace, models: Models, **overrides: Any) -> 
     d = PlannerConfig()
     horizon = int((models.world or models.proposer).cfg.horizon)
     cfg = replace(d, num_candidates=args.num_candidates, sims_per_candidate=args.sims, plan_steps=args.plan_steps,
-                  reward_to_go=args.reward_to_go, horizon=horizon, device=models.device, seed=args.seed,
+                  reward_to_go=args.reward_to_go, reward_shaping=args.reward_shaping, horizon=horizon, device=models.device, seed=args.seed,
                   sampler=replace(d.sampler, steps=args.sampler_steps),
                   partner_mode=getattr(args, "partner_mode", d.partner_mode))
     return replace(cfg, **overrides)

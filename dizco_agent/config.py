@@ -41,15 +41,18 @@ class WorldModelConfig:
     layout: str = "counter_circuit"
     horizon: int = 32                  # H_fixed in the paper
     num_partners: int = 27             # set from the training manifest; index num_partners = dropped
-    base_channels: int = 64            # 4-step I x J = 10 composed-guidance sample: ~75 ms on 1 core (128: ~175)
-    channel_mults: tuple[int, ...] = (1, 2)
-    frame_embed: int = 128             # each (C_dyn, W, H) frame is embedded to this width
-    blocks_per_level: int = 1          # FiLM residual blocks per U-Net level (CPU latency budget)
+    hidden_channels: int = 64          # width of the grid net (see models/grid_net.py)
+    blocks: int = 6                    # FiLM residual blocks of 2 3x3 convs: 12 convs cover the 8 x 5 grid
     cond_dim: int = 256                # width of the FiLM vector: noise + state + partner embeddings
-    action_embed: int = 16             # per-step ego action embedding, extra input channels
+    action_embed: int = 4              # per-step ego action embedding; H of them become input planes
     cond_dropout: float = 0.1          # classifier-free guidance dropout of each condition
-    sigma_data: float = 0.5            # EDM preconditioning
-    lr: float = 1e-4
+    sigma_data: float = 0.25           # EDM preconditioning: the std of the change x - s_t (measured: 0.23)
+    # Training noise levels, ln sigma ~ N(mean, std^2). EDM's image default (-1.2) puts most samples
+    # where the noisy input alone gives the answer; the conditions (state, plan) only decide the
+    # outcome at sigma >~ sigma_data, so the mass sits there.
+    log_sigma_mean: float = -0.6
+    log_sigma_std: float = 1.2
+    lr: float = 1e-3                   # few CPU steps: as high as trains stably (grad clip 1.0)
     batch_size: int = 64
     train_steps: int = 20_000
     seed: int = 0
@@ -67,10 +70,17 @@ class ProposerConfig:
     blocks_per_level: int = 1          # FiLM residual blocks per U-Net level (CPU latency budget)
     cond_dim: int = 128                # width of the FiLM vector: noise + history + reward-to-go
     state_embed: int = 64              # per-state embedding of the history (N + 1 states, concatenated)
+    token_cond: int = 32               # the conditioning vector, projected, joins every step's input
+    aux_bc_weight: float = 1.0         # auxiliary next-actions cross-entropy on the history embedding
+    aux_steps: int = 8
     cond_dropout: float = 0.1
     rtg_scale: float = 100.0           # reward-to-go is divided by this before embedding
     sigma_data: float = 0.5
-    lr: float = 1e-4
+    # ln sigma ~ N(mean, std^2) in training: a one-hot plan is recognisable from its noisy copy
+    # below sigma ~ 1, so that is where the history and reward-to-go must carry the sample.
+    log_sigma_mean: float = 0.5
+    log_sigma_std: float = 1.0
+    lr: float = 1e-3
     batch_size: int = 64
     train_steps: int = 20_000
     seed: int = 0
@@ -95,6 +105,7 @@ class PlannerConfig:
     horizon: int = 32                  # H_fixed
     plan_steps: int = 8                # H_plan <= H_fixed: actions executed from the best plan
     reward_to_go: float = 150.0
+    reward_shaping: float = 0.0        # RewardConfig.shaping_weight of R (0: R is the team reward)
     proposer_guidance: float = 1.5     # CFG weight on the reward-to-go condition
     world_guidance: float = 1.0        # CFG weight on the action / partner conditions
     partner_mode: str = "infer"        # "unconditional" | "infer" | "oracle"

@@ -35,7 +35,7 @@ from dizco_envs.overcooked_v0 import AGENTS
 from .config import PlannerConfig, RuntimeConfig, planner_and_runtime
 from .dataset import dynamic_planes
 from .planning.inverse_dynamics import InverseDynamics
-from .planning.reward import PlaneReward
+from .planning.reward import PlaneReward, RewardConfig
 from .planning.search import PartnerCondition, search
 from .runtime import AgentRuntime
 
@@ -115,7 +115,7 @@ class DizcoPolicy(PolicyBase):
         self.planner_cfg, self.runtime_cfg = planner, runtime
         self.proposer = LearnedProposer(proposer, planner) if proposer is not None else None
         self.imaginer = LearnedImaginer(world_model, planner) if world_model is not None else None
-        self.reward = PlaneReward(self.layout)
+        self.reward = PlaneReward(self.layout, RewardConfig(shaping_weight=planner.reward_shaping))
         self.inverse = InverseDynamics(self.layout, horizon)
         self.partner_inference = partner_inference
         self.oracle_partner = oracle_partner

@@ -8,6 +8,12 @@ can read the partner's recent motion. The reward-to-go is divided by ``rtg_scale
 Fourier-embedded and dropped during training with ``cond_dropout`` (replaced by a learned null
 vector), which makes the classifier-free guidance of eq. 2 available at sampling time.
 
+Training noise (``log_sigma_mean`` / ``log_sigma_std``): a one-hot plan is recognisable from its
+noisy copy below sigma ~ 1, where the loss can be driven down without looking at the history at
+all; with EDM's image default (ln sigma ~ N(-1.2, 1.2^2)) the first proposer trained 10k steps
+and still sampled the marginal action distribution (first-action match 20%, chance level).
+Centering the noise at sigma ~ 1.6 puts the training where the history decides the answer.
+
 Shape glossary (B = batch, n = samples per state, H = horizon, N = ``history``):
 
 - history   (B, N + 1, W, Hg, 26)   raw lossless planes s_{t-N}, ..., s_t
@@ -40,7 +46,7 @@ class ActionProposer(nn.Module):
         self.cfg = cfg
         layout = load_layout(cfg.layout)
         self.width, self.height = layout.width, layout.height
-        self.edm = EDM(cfg.sigma_data)
+        self.edm = EDM(cfg.sigma_data, p_mean=cfg.log_sigma_mean, p_std=cfg.log_sigma_std)
         self.normalizer = Normalizer(NUM_CHANNELS)
         self.state_encoder = StateEncoder(self.width, self.height, cfg.state_embed)
         self.history_proj = nn.Sequential(nn.Linear((cfg.history + 1) * cfg.state_embed, cfg.cond_dim), nn.SiLU(),
@@ -48,7 +54,14 @@ class ActionProposer(nn.Module):
         self.rtg_embed = nn.Sequential(FourierFeatures(cfg.cond_dim, seed=1), nn.Linear(cfg.cond_dim, cfg.cond_dim))
         self.rtg_null = nn.Parameter(torch.zeros(cfg.cond_dim))
         self.noise_embed = NoiseEmbedding(cfg.cond_dim)
-        self.unet = TemporalUNet(NUM_ACTIONS, NUM_ACTIONS, cfg.cond_dim, cfg.base_channels,
+        # The conditioning also enters every time step's input, not only through FiLM: with FiLM
+        # alone the net learned the marginal action distribution and ignored the history.
+        self.token_cond = nn.Linear(cfg.cond_dim, cfg.token_cond)
+        # Auxiliary behaviour-cloning head on the history embedding (training only): its
+        # cross-entropy on the next ``aux_steps`` actions makes the embedding informative within
+        # a few hundred steps, long before the diffusion loss alone would shape it.
+        self.aux_head = nn.Linear(cfg.cond_dim, cfg.aux_steps * NUM_ACTIONS) if cfg.aux_bc_weight else None
+        self.unet = TemporalUNet(NUM_ACTIONS + cfg.token_cond, NUM_ACTIONS, cfg.cond_dim, cfg.base_channels,
                                  tuple(cfg.channel_mults), cfg.blocks_per_level)
 
     @property
@@ -87,7 +100,8 @@ class ActionProposer(nn.Module):
     def net(self, x_in: Tensor, c_noise: Tensor, cond: Condition) -> Tensor:
         """The raw EDM network F: (B, H, 6) -> (B, H, 6)."""
         emb = self.noise_embed(c_noise) + cond["hist"] + cond["rtg"]
-        return self.unet(x_in, emb)
+        per_step = self.token_cond(torch.nn.functional.silu(emb))[:, None].expand(-1, x_in.shape[1], -1)
+        return self.unet(torch.cat([x_in, per_step], dim=-1), emb)
 
     def denoise(self, x: Tensor, sigma: Tensor, cond: Condition) -> Tensor:
         return self.edm.denoise(self.net, x, sigma, cond)
@@ -99,7 +113,13 @@ class ActionProposer(nn.Module):
         hist = self.embed_history(batch["history"].to(dev))
         dropped = drop_mask(actions.shape[0], self.cfg.cond_dropout, dev)
         rtg = self.embed_rtg(batch["rtg"].to(dev), actions.shape[0], dropped)
-        return self.edm.loss(self.net, x0, Condition({"hist": hist, "rtg": rtg}))
+        loss = self.edm.loss(self.net, x0, Condition({"hist": hist, "rtg": rtg}))
+        if self.aux_head is not None:
+            k = self.cfg.aux_steps
+            logits = self.aux_head(nn.functional.silu(hist)).view(-1, k, NUM_ACTIONS)
+            loss = loss + self.cfg.aux_bc_weight * nn.functional.cross_entropy(
+                logits.reshape(-1, NUM_ACTIONS), actions[:, :k].reshape(-1))
+        return loss
 
     # ------------------------------------------------------------ sampling
 

@@ -1,23 +1,21 @@
 """G(s_{t+1..t+H} | s_t, a_ego, partner id): the partner-conditioned diffusion world model.
 
 A future is H = 32 frames of the 20 dynamic lossless channels (the 6 static map channels are
-fixed per layout and copied in by ``decode_planes``). Each frame is flattened (20 x W x Hg =
-800 numbers on Counter Circuit, 600 on Multi-Strategy) and linearly embedded; a FiLM
-temporal U-Net denoises the sequence of frame embeddings and a per-step head maps back to
-800 per frame. The per-step ego action embedding is concatenated to the frame embedding (the
-action at step k is aligned with the frame it produces, s_{t+k+1}); the current state and the
-partner identity enter through the FiLM vector together with the noise level.
+fixed per layout and copied in by ``decode_planes``). The denoiser is a conv net over the grid
+(``GridNet``): the H noisy frames are stacked along channels (H x 20 = 640 planes), next to the
+current state's 26 planes and the H ego actions, each embedded to ``action_embed`` numbers and
+broadcast over the grid, so a cell sees what is on it now, what the plan does and its
+neighbourhood. The noise level, a global embedding of the state and the partner identity enter
+through the FiLM vector.
 
-Two choices make this cheap design accurate (overfit check, tiny config on 4 synthetic walks:
-wrong cells per sampled frame 21 -> 3 after 300 steps, -> 0.7 after 1,000):
+Two further choices make it accurate:
 
 - Diffusion runs on the *change* from the current state, x - s_t (normalised, s_t's dynamic
   planes broadcast over H): most planes persist over 32 steps, so the target is sparse and
   near zero-mean, and the network only has to produce what moves. ``sample`` adds s_t back.
-- The 800 -> ``frame_embed`` bottleneck hides most of the per-element noise from the network,
-  so it could never cancel it and samples kept ~0.25 sigma_data of noise. A per-channel gain
-  on the noisy input, predicted from the FiLM vector, lets the network learn its own c_skip
-  per channel and noise level - down to zero where the conditions pin the future down.
+- A per-channel gain on the noisy input, predicted from the FiLM vector, lets the network learn
+  its own c_skip per channel and noise level - down to zero where the conditions pin the
+  future down.
 
 Classifier-free guidance (paper eq. 2-3): the action plan (as a whole) and the partner id are
 each dropped with ``cond_dropout`` during training - a dropped plan is the learned null action
@@ -46,7 +44,8 @@ from dizco_envs.overcooked.layouts import load_layout
 from dizco_envs.overcooked.lossless import NUM_CHANNELS, base_planes
 
 from .diffusion import EDM, Condition, drop_ids, guided, sample
-from .nets import as_tensor, NoiseEmbedding, Normalizer, StateEncoder, TemporalUNet
+from .grid_net import GridNet
+from .nets import as_tensor, NoiseEmbedding, Normalizer, StateEncoder
 
 NULL_ACTION = NUM_ACTIONS      # the learned "no plan given" action id
 GUIDED_CONDITIONS = ("actions", "partner")
@@ -64,19 +63,19 @@ class WorldModel(nn.Module):
         self.dynamic = list(DYNAMIC_CHANNELS)
         self.frame_shape = (len(self.dynamic), self.width, self.height)
         frame_dim = len(self.dynamic) * self.width * self.height
-        self.edm = EDM(cfg.sigma_data)
+        self.edm = EDM(cfg.sigma_data, p_mean=cfg.log_sigma_mean, p_std=cfg.log_sigma_std)
         self.normalizer = Normalizer(NUM_CHANNELS)
         # The layout's static planes (W, Hg, 26): derived from the layout, so not saved.
         static = torch.from_numpy(base_planes(layout).reshape(self.width, self.height, NUM_CHANNELS).copy())
         self.register_buffer("static_planes", static, persistent=False)
 
-        self.frame_in = nn.Linear(frame_dim, cfg.frame_embed)
         self.action_embed = nn.Embedding(NUM_ACTIONS + 1, cfg.action_embed)
         self.partner_embed = nn.Embedding(cfg.num_partners + 1, cfg.cond_dim)
         self.state_encoder = StateEncoder(self.width, self.height, cfg.cond_dim)
         self.noise_embed = NoiseEmbedding(cfg.cond_dim)
-        self.unet = TemporalUNet(cfg.frame_embed + cfg.action_embed, frame_dim, cfg.cond_dim,
-                                 cfg.base_channels, tuple(cfg.channel_mults), cfg.blocks_per_level)
+        in_ch = cfg.horizon * len(self.dynamic) + NUM_CHANNELS + cfg.horizon * cfg.action_embed
+        self.grid_net = GridNet(in_ch, cfg.horizon * len(self.dynamic), cfg.cond_dim, cfg.hidden_channels,
+                                cfg.blocks)
         self.input_gain = nn.Linear(cfg.cond_dim, len(self.dynamic))     # starts at 0: plain EDM
         nn.init.zeros_(self.input_gain.weight)
         nn.init.zeros_(self.input_gain.bias)
@@ -138,15 +137,18 @@ class WorldModel(nn.Module):
         if partner.min() < 0 or partner.max() > self.cfg.num_partners:
             raise ValueError(f"partner ids must lie in [0, {self.cfg.num_partners}] "
                              f"({self.cfg.num_partners} = dropped)")
-        return Condition({"ctx": state_embedding + self.partner_embed(partner), "act": self.action_embed(actions)})
+        planes = self.normalizer.normalize(as_tensor(state, torch.float32, dev)).permute(0, 3, 1, 2)
+        return Condition({"ctx": state_embedding + self.partner_embed(partner), "act": self.action_embed(actions),
+                          "planes": planes})
 
     def net(self, x_in: Tensor, c_noise: Tensor, cond: Condition) -> Tensor:
         """The raw EDM network F on the change x - s_t: (B, H, C_dyn, W, Hg) -> same shape."""
         b, h = x_in.shape[:2]
-        tokens = torch.cat([self.frame_in(x_in.reshape(b, h, -1)), cond["act"]], dim=-1)
+        acts = cond["act"].reshape(b, -1, 1, 1).expand(-1, -1, self.width, self.height)
+        grid = torch.cat([x_in.reshape(b, -1, self.width, self.height), cond["planes"], acts], dim=1)
         emb = self.noise_embed(c_noise) + cond["ctx"]
         gain = self.input_gain(emb).view(b, 1, -1, 1, 1)
-        return torch.addcmul(self.unet(tokens, emb).view(b, h, *self.frame_shape), gain, x_in)
+        return torch.addcmul(self.grid_net(grid, emb).view(b, h, *self.frame_shape), gain, x_in)
 
     def denoise(self, x: Tensor, sigma: Tensor, cond: Condition) -> Tensor:
         """D(x; sigma) on the change x - s_t (what the sampler integrates)."""

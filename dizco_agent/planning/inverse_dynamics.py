@@ -9,7 +9,9 @@ the partner's six actions) is closest to the imagined frame wins.
 Distance: the number of mismatching cells over the 20 dynamic channels after rounding the
 imagined planes to integers. Ties between ego actions are broken toward the action that is
 best for the most partner actions (robust to what the partner really does), then by
-``TIE_ORDER`` (doing less first: STAY, the moves, INTERACT).
+``TIE_ORDER`` (doing less first: STAY, the moves, INTERACT). When a ``prior`` action is given
+(the candidate plan's own action at that step) and it is among the tied ones, it wins: the
+imagined frame cannot tell them apart, and the plan is the better guess than "do less".
 
 Seats: the ego may be player 0 or player 1 of the real state; planes are always ego-first
 (``encode_lossless(...)[:, ego_seat]``), and actions are written into the right seat.
@@ -97,12 +99,12 @@ class InverseDynamics:
             raise ValueError(f"an imagined frame must have shape {want} (or full planes), got {x.shape}")
         return np.rint(x)
 
-    def infer(self, state: EngineState, s_hat, ego_seat: int) -> Inference:
+    def infer(self, state: EngineState, s_hat, ego_seat: int, prior: int | None = None) -> Inference:
         """D(s, s_hat): the ego action (and partner action) whose successor best matches ``s_hat``."""
         succ = self.successors(state, ego_seat)
         target = self._frame(s_hat)
         dist = (succ.planes != target).reshape(len(JOINT), -1).sum(axis=1).reshape(NUM_ACTIONS, NUM_ACTIONS)
-        ego = self._pick_ego(dist)
+        ego = self._pick_ego(dist, prior)
         partner = int(min(np.flatnonzero(dist[ego] == dist[ego].min()), key=lambda a: _RANK[a]))
         j = ego * NUM_ACTIONS + partner
         return Inference(ego_action=ego, partner_action=partner, distance=int(dist[ego, partner]),
@@ -111,17 +113,21 @@ class InverseDynamics:
     __call__ = infer
 
     @staticmethod
-    def _pick_ego(dist: np.ndarray) -> int:
+    def _pick_ego(dist: np.ndarray, prior: int | None = None) -> int:
         best = dist.min(axis=1)                                  # (6,) best over partner actions
         tied = np.flatnonzero(best == best.min())
         if tied.size == 1:
             return int(tied[0])
+        if prior is not None and int(prior) in tied:
+            return int(prior)
         # Among tied ego actions: how many partner actions each one is the best response to.
         wins = (dist == dist.min(axis=0, keepdims=True)).sum(axis=1)
         return int(min(tied, key=lambda a: (-wins[a], _RANK[a])))
 
-    def ground_plan(self, state: EngineState, imagined_future, ego_seat: int) -> GroundedPlan:
-        """(H,) ego actions chained along ``imagined_future`` (H, 20, W, H) from the real ``state``."""
+    def ground_plan(self, state: EngineState, imagined_future, ego_seat: int,
+                    plan: np.ndarray | None = None) -> GroundedPlan:
+        """(H,) ego actions chained along ``imagined_future`` (H, 20, W, H) from the real ``state``;
+        ``plan`` (>= H,) the candidate's actions, used as the prior that breaks ties."""
         frames = imagined_future.detach().float().cpu().numpy() if hasattr(imagined_future, "detach") \
             else np.asarray(imagined_future)
         h = frames.shape[0]
@@ -129,7 +135,7 @@ class InverseDynamics:
         states = []
         s = state
         for k in range(h):
-            inf = self.infer(s, frames[k], ego_seat)
+            inf = self.infer(s, frames[k], ego_seat, None if plan is None else int(plan[k]))
             ego[k], partner[k], dist[k] = inf.ego_action, inf.partner_action, inf.distance
             s = inf.successor
             states.append(s)

@@ -87,6 +87,6 @@ def search(state: EngineState, ego_seat: int, history: np.ndarray, proposer: Pro
     returns = reward.trajectory_return(s0, futures.reshape(i_n * j_n, *futures.shape[2:])).reshape(i_n, j_n)
     i, j = choose(returns)
     # Only the executed prefix is grounded: the rest of the plan is never played.
-    grounded = inverse.ground_plan(state, futures[i, j, :plan_steps], ego_seat)
+    grounded = inverse.ground_plan(state, futures[i, j, :plan_steps], ego_seat, plan=plans[i])
     return SearchResult(actions=grounded.ego_actions.copy(), plan=plans[i], grounded=grounded.ego_actions,
                         returns=returns, best=(i, j), plans=plans)

@@ -389,9 +389,10 @@ def test_mixed_soups_cannot_be_recorded():
 
 
 # ----------------------------------------------------------------------------- partners and CLI
-def test_unshipped_dizco_is_an_error_listing_the_partners(capsys):
-    if partners._dizco_shipped("counter_circuit"):
-        pytest.skip("DiZCo's models are shipped for counter_circuit")
+def test_unshipped_dizco_is_an_error_listing_the_partners(capsys, monkeypatch, tmp_path):
+    import dizco_agent.policy
+    monkeypatch.setattr(dizco_agent.policy, "CHECKPOINTS", tmp_path)   # a checkout without DiZCo's models
+    assert not partners._dizco_shipped("counter_circuit")
     assert "dizco" not in partners.available_partners("counter_circuit")
     with pytest.raises(partners.PartnerUnavailable, match="human_proxy"):
         partners.load_partner("dizco", "counter_circuit", "player_1")

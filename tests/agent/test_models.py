@@ -29,7 +29,7 @@ H = 32
 
 
 def tiny_wm(layout: str = "counter_circuit", **kw) -> WorldModelConfig:
-    base = dict(layout=layout, num_partners=3, base_channels=16, frame_embed=32, cond_dim=32, action_embed=8,
+    base = dict(layout=layout, num_partners=3, hidden_channels=16, blocks=2, cond_dim=32, action_embed=4,
                 batch_size=8, lr=2e-3, train_steps=10)
     return WorldModelConfig(**{**base, **kw})
 
@@ -309,8 +309,8 @@ def test_export_round_trip_and_mismatches(tmp_path):
         load_model(stem, layout="counter_circuit")
     with pytest.raises(CheckpointError, match="not a 'proposer'"):
         load_model(stem, kind="proposer")
-    with pytest.raises(CheckpointError, match="base_channels"):
-        load_model(stem, config=replace(wm.cfg, base_channels=32))
+    with pytest.raises(CheckpointError, match="hidden_channels"):
+        load_model(stem, config=replace(wm.cfg, hidden_channels=32))
     with pytest.raises(CheckpointError, match="missing"):
         load_model(tmp_path / "nothing")
     data = stem.with_suffix(".safetensors").read_bytes()

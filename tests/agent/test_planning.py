@@ -158,3 +158,13 @@ def test_partner_posterior_concentrates_on_the_generator(true_index):
 def test_partner_inference_refuses_the_proxy():
     with pytest.raises(ValueError, match="held-out"):
         PartnerInference("counter_circuit", [PartnerEntry("human_proxy", 0)])
+
+
+def test_a_tie_goes_to_the_plans_own_action_when_given():
+    dist = np.full((6, 6), 9)
+    dist[int(Action.STAY)] = 2          # STAY and INTERACT explain the frame equally well ...
+    dist[int(Action.INTERACT)] = 2
+    dist[int(Action.NORTH)] = 3         # ... NORTH is worse
+    assert InverseDynamics._pick_ego(dist) == int(Action.STAY)                        # "do less" first
+    assert InverseDynamics._pick_ego(dist, prior=int(Action.INTERACT)) == int(Action.INTERACT)
+    assert InverseDynamics._pick_ego(dist, prior=int(Action.NORTH)) == int(Action.STAY)   # not tied: ignored

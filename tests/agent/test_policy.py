@@ -15,8 +15,8 @@ from dizco_envs import overcooked_v0
 
 def _tiny_agent(layout="counter_circuit", **planner):
     torch.manual_seed(0)
-    world = WorldModel(WorldModelConfig(layout=layout, num_partners=4, base_channels=16, frame_embed=16,
-                                        channel_mults=(1, 2))).eval()
+    world = WorldModel(WorldModelConfig(layout=layout, num_partners=4, hidden_channels=16, blocks=2,
+                                        cond_dim=32)).eval()
     proposer = ActionProposer(ProposerConfig(layout=layout, base_channels=16, channel_mults=(1, 2))).eval()
     cfg = PlannerConfig(**{"num_candidates": 2, "sims_per_candidate": 2, "plan_steps": 4,
                            "partner_mode": "unconditional", **planner})
@@ -60,3 +60,16 @@ def test_bad_inputs():
         DizcoPolicy.from_pretrained("counter_circuit", warp_drive=True)
     with pytest.raises(FileNotFoundError, match="no shipped DiZCo models"):
         DizcoPolicy.from_pretrained("counter_circuit", root=__import__("pathlib").Path("/nonexistent"))
+
+
+def test_reward_shaping_knob_reaches_the_planner_reward():
+    plain, shaped = _tiny_agent(), _tiny_agent(reward_shaping=0.5)
+    assert plain.reward.cfg.shaping_weight == 0.0      # the paper's R: deliveries only
+    assert shaped.reward.cfg.shaping_weight == 0.5
+    env = overcooked_v0.parallel_env(horizon=5)
+    obs, _ = env.reset(seed=0)
+    frames = np.stack([obs["player_0"]] * 2)
+    # Same frames: no delivery, no potting, so both rewards are 0 - the knob must not invent reward.
+    from dizco_agent.dataset import dynamic_planes
+    d = dynamic_planes(frames)
+    assert float(shaped.reward(d[0], d[1])) == 0.0
