@@ -1,6 +1,6 @@
 """The zero-shot coordination table: team reward with the held-out human proxy.
 
-    python -m benchmarks.zsc_table [--episodes 20] [--layouts counter_circuit multi_strategy]
+    python -m benchmarks.zsc_table [--episodes 10] [--layouts counter_circuit multi_strategy]
                                    [--methods dizco_infer fcp ...] [--json PATH] [--seed 0]
 
 Rows are methods, columns layouts; each cell is the team reward of the method with the
@@ -129,22 +129,45 @@ def evaluate(method: Method, layout: str, partner_name: str, episodes: int, seed
             "as_player_0": [a.mean, a.std], "as_player_1": [b.mean, b.std]}
 
 
+def _evaluate_cell(job: tuple[str, str, str, int, int]) -> dict | None:
+    """One cell in a worker process (methods are looked up by name: their factories are closures)."""
+    import torch
+    torch.set_num_threads(1)
+    name, layout, partner, episodes, seed = job
+    return evaluate(next(m for m in METHODS if m.name == name), layout, partner, episodes, seed)
+
+
+def _run_cells(jobs: list[tuple[str, str, str, int, int]], workers: int) -> list[dict | None]:
+    """Every cell, in ``workers`` processes (one core each); results in job order."""
+    if workers <= 1:
+        return [_evaluate_cell(j) for j in tqdm(jobs, desc="zsc table", unit="cell")]
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    results: list[dict | None] = [None] * len(jobs)
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork")) as pool:
+        futures = {pool.submit(_evaluate_cell, j): k for k, j in enumerate(jobs)}
+        for f in tqdm(as_completed(futures), total=len(jobs), desc="zsc table", unit="cell"):
+            results[futures[f]] = f.result()
+    return results
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--episodes", type=int, default=20, help="episodes per seat")
+    parser.add_argument("--episodes", type=int, default=10, help="episodes per seat (20 per cell)")
     parser.add_argument("--layouts", nargs="+", default=list(LAYOUTS), choices=LAYOUTS)
     parser.add_argument("--methods", nargs="+", default=[m.name for m in METHODS],
                         choices=[m.name for m in METHODS])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", type=Path)
+    parser.add_argument("--workers", type=int, default=2, help="processes, one core each (cells are independent)")
     args = parser.parse_args(argv)
-    import torch
-    torch.set_num_threads(1)
+    import time
+    t0 = time.perf_counter()
     methods = [m for m in METHODS if m.name in args.methods]
     rows = []
     jobs = [(m, lay, p) for m in methods for lay in args.layouts for p in ("human_proxy", "scripted_human_like")]
-    for m, lay, partner in tqdm(jobs, desc="zsc table", unit="cell"):
-        res = evaluate(m, lay, partner, args.episodes, args.seed)
+    results = _run_cells([(m.name, lay, p, args.episodes, args.seed) for m, lay, p in jobs], args.workers)
+    for (m, lay, partner), res in zip(jobs, results):
         paper = PAPER.get(m.paper_key, (None, None))[LAYOUTS.index(lay)] if m.paper_key else None
         rows.append({"method": m.name, "layout": lay, "partner": partner, "paper": paper if partner == "human_proxy"
                      else None, **({"mean": None, "std": None, "episodes": 0, "shipped": False} if res is None
@@ -169,7 +192,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         args.json.write_text(json.dumps({"rows": rows, "proxy": PROXY_NOTE, "seeds": [args.seed, args.seed + 1,
                                                                                      args.seed + 2, args.seed + 3],
-                                         "episodes_per_seat": args.episodes}, indent=1))
+                                         "episodes_per_seat": args.episodes,
+                                         "wall_s": round(time.perf_counter() - t0, 1)}, indent=1))
+    print(f"\nwall time {time.perf_counter() - t0:.0f} s ({args.workers} worker processes)")
     return 0
 
 

@@ -106,6 +106,10 @@ class PlannerConfig:
     plan_steps: int = 8                # H_plan <= H_fixed: actions executed from the best plan
     reward_to_go: float = 150.0
     reward_shaping: float = 0.0        # RewardConfig.shaping_weight of R (0: R is the team reward)
+    # Inverse dynamics keeps the plan's own action while its successor is within this many cells
+    # of the best match (0 = the paper's pure argmin). Picked with the training partner bc_train
+    # (4 episodes per seat; margin 0: 2.5, 3: 7.5, always the plan: 10) - the world model blurs moves.
+    grounding_margin: int = 3
     proposer_guidance: float = 1.5     # CFG weight on the reward-to-go condition
     world_guidance: float = 1.0        # CFG weight on the action / partner conditions
     partner_mode: str = "infer"        # "unconditional" | "infer" | "oracle"

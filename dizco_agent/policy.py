@@ -116,7 +116,7 @@ class DizcoPolicy(PolicyBase):
         self.proposer = LearnedProposer(proposer, planner) if proposer is not None else None
         self.imaginer = LearnedImaginer(world_model, planner) if world_model is not None else None
         self.reward = PlaneReward(self.layout, RewardConfig(shaping_weight=planner.reward_shaping))
-        self.inverse = InverseDynamics(self.layout, horizon)
+        self.inverse = InverseDynamics(self.layout, horizon, margin=planner.grounding_margin)
         self.partner_inference = partner_inference
         self.oracle_partner = oracle_partner
         self.history_len = getattr(getattr(proposer, "cfg", None), "history", 4) + 1

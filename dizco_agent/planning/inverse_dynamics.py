@@ -12,6 +12,8 @@ best for the most partner actions (robust to what the partner really does), then
 ``TIE_ORDER`` (doing less first: STAY, the moves, INTERACT). When a ``prior`` action is given
 (the candidate plan's own action at that step) and it is among the tied ones, it wins: the
 imagined frame cannot tell them apart, and the plan is the better guess than "do less".
+``margin`` widens that: the prior wins while its successor is at most ``margin`` cells worse
+than the best one (a world model that blurs a move into "stay" costs a few cells; 0 = ties only).
 
 Seats: the ego may be player 0 or player 1 of the real state; planes are always ego-first
 (``encode_lossless(...)[:, ego_seat]``), and actions are written into the right seat.
@@ -71,9 +73,11 @@ class GroundedPlan:
 class InverseDynamics:
     """D(s, s_hat) and ``ground_plan`` for one layout (``horizon`` sets the urgency plane)."""
 
-    def __init__(self, layout: str | Layout, horizon: int = DEFAULT_HORIZON):
+    def __init__(self, layout: str | Layout, horizon: int = DEFAULT_HORIZON, margin: int = 0):
+        if margin < 0:
+            raise ValueError(f"margin must be >= 0 cells, got {margin}")
         self.layout = load_layout(layout) if isinstance(layout, str) else layout
-        self.horizon = int(horizon)
+        self.horizon, self.margin = int(horizon), int(margin)
         self._rows = np.zeros(len(JOINT), np.int64)
 
     def successors(self, state: EngineState, ego_seat: int) -> Successors:
@@ -104,7 +108,7 @@ class InverseDynamics:
         succ = self.successors(state, ego_seat)
         target = self._frame(s_hat)
         dist = (succ.planes != target).reshape(len(JOINT), -1).sum(axis=1).reshape(NUM_ACTIONS, NUM_ACTIONS)
-        ego = self._pick_ego(dist, prior)
+        ego = self._pick_ego(dist, prior, self.margin)
         partner = int(min(np.flatnonzero(dist[ego] == dist[ego].min()), key=lambda a: _RANK[a]))
         j = ego * NUM_ACTIONS + partner
         return Inference(ego_action=ego, partner_action=partner, distance=int(dist[ego, partner]),
@@ -113,13 +117,13 @@ class InverseDynamics:
     __call__ = infer
 
     @staticmethod
-    def _pick_ego(dist: np.ndarray, prior: int | None = None) -> int:
+    def _pick_ego(dist: np.ndarray, prior: int | None = None, margin: int = 0) -> int:
         best = dist.min(axis=1)                                  # (6,) best over partner actions
+        if prior is not None and best[int(prior)] <= best.min() + margin:
+            return int(prior)
         tied = np.flatnonzero(best == best.min())
         if tied.size == 1:
             return int(tied[0])
-        if prior is not None and int(prior) in tied:
-            return int(prior)
         # Among tied ego actions: how many partner actions each one is the best response to.
         wins = (dist == dist.min(axis=0, keepdims=True)).sum(axis=1)
         return int(min(tied, key=lambda a: (-wins[a], _RANK[a])))

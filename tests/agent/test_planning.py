@@ -168,3 +168,6 @@ def test_a_tie_goes_to_the_plans_own_action_when_given():
     assert InverseDynamics._pick_ego(dist) == int(Action.STAY)                        # "do less" first
     assert InverseDynamics._pick_ego(dist, prior=int(Action.INTERACT)) == int(Action.INTERACT)
     assert InverseDynamics._pick_ego(dist, prior=int(Action.NORTH)) == int(Action.STAY)   # not tied: ignored
+    assert InverseDynamics._pick_ego(dist, prior=int(Action.NORTH), margin=1) == int(Action.NORTH)
+    with pytest.raises(ValueError, match="margin"):
+        InverseDynamics("counter_circuit", margin=-1)
