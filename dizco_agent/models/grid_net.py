@@ -20,12 +20,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-
-def _groups(channels: int, max_groups: int = 8) -> int:
-    g = min(max_groups, channels)
-    while channels % g:
-        g -= 1
-    return g
+from .nets import group_count
 
 
 class FiLMResBlock2d(nn.Module):
@@ -36,10 +31,10 @@ class FiLMResBlock2d(nn.Module):
 
     def __init__(self, ch: int, cond_dim: int):
         super().__init__()
-        self.norm1 = nn.GroupNorm(_groups(ch), ch)
+        self.norm1 = nn.GroupNorm(group_count(ch), ch)
         self.conv1 = nn.Conv2d(ch, ch, 3, padding=1)
         self.film = nn.Linear(cond_dim, 2 * ch)
-        self.norm2 = nn.GroupNorm(_groups(ch), ch)
+        self.norm2 = nn.GroupNorm(group_count(ch), ch)
         self.conv2 = nn.Conv2d(ch, ch, 3, padding=1)
         self.pooled = nn.Linear(ch, ch)     # the grid's mean, broadcast back to every cell
         nn.init.zeros_(self.conv2.weight)
@@ -63,7 +58,7 @@ class GridNet(nn.Module):
             raise ValueError("GridNet needs at least one block")
         self.inp = nn.Conv2d(in_ch, hidden, 1)
         self.blocks = nn.ModuleList(FiLMResBlock2d(hidden, cond_dim) for _ in range(blocks))
-        self.out_norm = nn.GroupNorm(_groups(hidden), hidden)
+        self.out_norm = nn.GroupNorm(group_count(hidden), hidden)
         self.out = nn.Conv2d(hidden, out_ch, 1)
 
     def forward(self, x: Tensor, cond: Tensor) -> Tensor:

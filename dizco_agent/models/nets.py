@@ -117,7 +117,8 @@ class StateEncoder(nn.Module):
         return self.mlp(self.conv(planes.permute(0, 3, 1, 2)))
 
 
-def _groups(channels: int, max_groups: int = 8) -> int:
+def group_count(channels: int, max_groups: int = 8) -> int:
+    """The number of GroupNorm groups: the largest divisor of ``channels`` up to ``max_groups``."""
     g = min(max_groups, channels)
     while channels % g:
         g -= 1
@@ -134,10 +135,10 @@ class FiLMResBlock1d(nn.Module):
 
     def __init__(self, in_ch: int, out_ch: int, cond_dim: int, kernel: int = 3):
         super().__init__()
-        self.norm1 = nn.GroupNorm(_groups(in_ch), in_ch)
+        self.norm1 = nn.GroupNorm(group_count(in_ch), in_ch)
         self.conv1 = nn.Conv1d(in_ch, out_ch, kernel, padding=kernel // 2)
         self.film = nn.Linear(cond_dim, 2 * out_ch)
-        self.norm2 = nn.GroupNorm(_groups(out_ch), out_ch)
+        self.norm2 = nn.GroupNorm(group_count(out_ch), out_ch)
         self.conv2 = nn.Conv1d(out_ch, out_ch, kernel, padding=kernel // 2)
         nn.init.zeros_(self.conv2.weight)
         nn.init.zeros_(self.conv2.bias)
@@ -208,7 +209,7 @@ class TemporalUNet(nn.Module):
                                          for b in range(blocks)))
             self.upsample.append(Upsample1d(ch) if i > 0 else nn.Identity())
             prev = ch
-        self.out_norm = nn.GroupNorm(_groups(prev), prev)
+        self.out_norm = nn.GroupNorm(group_count(prev), prev)
         self.out = nn.Linear(prev, out_ch)
 
     def forward(self, x: Tensor, cond: Tensor) -> Tensor:

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from benchmarks import crossplay, env_speed
 
 
@@ -34,11 +36,14 @@ def test_latency_tiny(tmp_path):
     assert all(r["median_ms"] > 0 and r["p95_ms"] >= r["median_ms"] for r in rows)
 
 
-def test_zsc_table_tiny(tmp_path, capsys):
+@pytest.mark.parametrize("workers", [1, 2])
+def test_zsc_table_tiny(tmp_path, capsys, monkeypatch, workers):
+    import dizco_agent.policy
     from benchmarks import zsc_table
+    monkeypatch.setattr(dizco_agent.policy, "CHECKPOINTS", tmp_path / "none")   # as if no DiZCo models shipped
     out = tmp_path / "zsc.json"
     zsc_table.main(["--episodes", "1", "--layouts", "counter_circuit", "--methods", "bc_train", "proposer_only",
-                    "--json", str(out)])
+                    "--workers", str(workers), "--json", str(out)])
     doc = json.loads(out.read_text())
     rows = {(r["method"], r["partner"]): r for r in doc["rows"]}
     assert rows[("bc_train", "human_proxy")]["shipped"] and rows[("bc_train", "human_proxy")]["episodes"] == 2
