@@ -156,6 +156,7 @@ class DizcoPolicy(PolicyBase):
         self._history: deque[np.ndarray] = deque(maxlen=self.history_len)
         self._state = None
         self._t = 0
+        self._transitions: deque = deque()    # (s, s') not yet scored by partner inference
         if self.partner_inference is not None:
             self.partner_inference.reset()
 
@@ -166,7 +167,9 @@ class DizcoPolicy(PolicyBase):
             raise ValueError(f"DizcoPolicy: the observation is not a valid kitchen: {decoded.reasons[0]}")
         state = decoded.state
         if self._state is not None and self.partner_inference is not None:
-            self.partner_inference.update_transition(self._state, state, ego_seat=0)
+            # Scored in the planner's thread (``_plan``): running every hypothesis partner here
+            # would make this call, which the game waits on, as slow as a plan.
+            self._transitions.append((self._state, state))
         self._state = state
         if not self._history:
             self._history.extend([obs] * self.history_len)   # an episode start repeats the first state
@@ -185,6 +188,10 @@ class DizcoPolicy(PolicyBase):
         mode = self.planner_cfg.partner_mode
         if mode == "oracle":
             return PartnerCondition.single(self.oracle_partner)
+        if mode == "infer" and self.partner_inference is not None:
+            while self._transitions:              # deque: appended by act, drained here (thread-safe)
+                prev, nxt = self._transitions.popleft()
+                self.partner_inference.update_transition(prev, nxt, ego_seat=0)
         if mode == "infer" and self.partner_inference is not None and self.partner_inference.num_observations:
             ids, weights = self.partner_inference.mix()
             return PartnerCondition(tuple(int(i) for i in ids), tuple(float(w) for w in weights))

@@ -73,3 +73,38 @@ def test_reward_shaping_knob_reaches_the_planner_reward():
     from dizco_agent.dataset import dynamic_planes
     d = dynamic_planes(frames)
     assert float(shaped.reward(d[0], d[1])) == 0.0
+
+
+def test_partner_inference_is_scored_in_the_planner_not_in_act():
+    """act() only queues the transition; the plan (the runtime's thread when asynchronous) scores it."""
+    import threading
+
+    class Recorder:
+        num_observations = 0
+
+        def __init__(self):
+            self.calls = []
+
+        def reset(self):
+            self.calls.clear()
+
+        def update_transition(self, prev, nxt, ego_seat):
+            self.calls.append(threading.current_thread().name)
+            self.num_observations += 1
+
+        def mix(self):
+            return [0], [1.0]
+
+    agent = _tiny_agent(partner_mode="infer")
+    agent.partner_inference = Recorder()
+    agent.reset()
+    env = overcooked_v0.parallel_env(horizon=6)
+    obs, _ = env.reset(seed=0)
+    for k in range(6):
+        before = len(agent.partner_inference.calls)
+        agent.act(obs["player_0"])
+        if k and agent.runtime.stats.summary()["plans"] == 1:
+            assert len(agent.partner_inference.calls) == before      # queued, not scored, by act
+        obs, *_ = env.step({"player_0": 4, "player_1": 4})
+    # 5 transitions seen; plans at steps 0 and 4 (4 actions per plan) scored the 4 queued by then.
+    assert len(agent.partner_inference.calls) == 4 and len(agent._transitions) == 1
