@@ -29,6 +29,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from .highway.scenario import ACTIONS, FEATURES, MergeConfig, MergeScenario
+from .shared_spaces import SharedSpaces
 
 RENDER_MODES = ("rgb_array",)
 
@@ -48,7 +49,7 @@ def agent_index(agent: str) -> int:
     raise KeyError(f"{agent!r} is not an agent name (expected 'vehicle_<index>')")
 
 
-class HighwayMergeParallelEnv(ParallelEnv):
+class HighwayMergeParallelEnv(SharedSpaces, ParallelEnv):
     metadata = {"render_modes": list(RENDER_MODES), "name": "highway_merge_v0", "render_fps": 1,
                 "is_parallelizable": True}
 
@@ -65,24 +66,10 @@ class HighwayMergeParallelEnv(ParallelEnv):
         self.state_space = spaces.Box(-np.inf, np.inf, (cfg.n_vehicles, len(FEATURES)), np.float32)
         self._start_x = np.zeros(cfg.n_vehicles)
 
-    # -- spaces -------------------------------------------------------------------------------
-    def _check_agent(self, agent: str) -> None:
-        if agent not in self.possible_agents:
-            raise KeyError(f"unknown agent {agent!r}; agents are {', '.join(self.possible_agents)}")
-
-    def observation_space(self, agent: str) -> spaces.Box:
-        self._check_agent(agent)
-        return self._obs_space
-
-    def action_space(self, agent: str) -> spaces.Discrete:
-        self._check_agent(agent)
-        return self._act_space
-
     # -- episode ------------------------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None):
         if seed is not None:
-            for i, space in enumerate((self._obs_space, self._act_space)):
-                space.seed(seed + i)
+            self._seed_spaces(seed)
         self.scenario.reset(seed=seed)
         self.agents = list(self.possible_agents)
         self._start_x = np.array([v.position[0] for v in self.scenario.fleet])

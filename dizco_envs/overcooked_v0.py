@@ -27,6 +27,7 @@ from .overcooked.lossless import ITEM_CHANNEL, NUM_CHANNELS, base_planes
 from .overcooked.observations import ObsType, encode, observation_space
 from .overcooked.state import EngineState
 from .overcooked.state_dict import from_state_dict, to_state_dict
+from .shared_spaces import SharedSpaces
 
 AGENTS = ("player_0", "player_1")
 RENDER_MODES = ("rgb_array", "ansi")
@@ -38,7 +39,7 @@ def _check_horizon(horizon: int) -> int:
     return int(horizon)
 
 
-class OvercookedParallelEnv(ParallelEnv):
+class OvercookedParallelEnv(SharedSpaces, ParallelEnv):
     metadata = {"render_modes": list(RENDER_MODES), "name": "overcooked_v0", "render_fps": 7,
                 "is_parallelizable": True}
 
@@ -62,25 +63,11 @@ class OvercookedParallelEnv(ParallelEnv):
         self._result = engine.StepResult(np.zeros((1, NUM_PLAYERS), np.int64), np.zeros((1, NUM_PLAYERS), np.int64),
                                          np.zeros((1, NUM_PLAYERS, len(EVENT_TYPES)), bool))
 
-    # -- spaces -----------------------------------------------------------------------------
-    def _check_agent(self, agent: str) -> None:
-        if agent not in AGENTS:
-            raise KeyError(f"unknown agent {agent!r}; agents are {', '.join(AGENTS)}")
-
-    def observation_space(self, agent: str) -> spaces.Box:
-        self._check_agent(agent)
-        return self._obs_space
-
-    def action_space(self, agent: str) -> spaces.Discrete:
-        self._check_agent(agent)
-        return self._act_space
-
     # -- episode ----------------------------------------------------------------------------
     def reset(self, seed: int | None = None, options: dict | None = None):
         if seed is not None:
             self.np_random = np.random.default_rng(seed)
-            for i, space in enumerate((self._obs_space, self._act_space)):
-                space.seed(seed + i)
+            self._seed_spaces(seed)
         options = options or {}   # other keys are ignored, as PettingZoo's API test expects
         if options.get("state") is not None:
             self._state = from_state_dict(self.layout, options["state"])
