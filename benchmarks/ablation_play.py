@@ -52,6 +52,16 @@ def _errorbar_lines(ax, xs: list, cells: list, x_key: str, series: list, series_
         ax.errorbar(xs, means, yerr=stds, marker="o", capsize=3, label=label_fmt.format(s))
 
 
+def _log2_reward_axes(ax, xs: list, xlabel: str, title: str) -> None:
+    """A log2 x axis ticked at ``xs``, team reward on y, title and legend."""
+    ax.set_xscale("log", base=2)
+    ax.set_xticks(xs, [str(x) for x in xs])
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("team reward (mean ± std)")
+    ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7)
+
+
 def _grouped_bars(ax, groups: list, bars: list, cells: list, bar_key: str) -> None:
     width = 0.8 / max(len(bars), 1)
     for k, b in enumerate(bars):
@@ -103,12 +113,8 @@ def plot_search_budget(result: dict, png: Path) -> None:
     for ax, p in zip(axes, result["partners"]):
         cells = [c for c in result["cells"] if c["partner"] == p]
         _errorbar_lines(ax, result["grid"]["I"], cells, "I", result["grid"]["J"], "J", "J = {}")
-        ax.set_xscale("log", base=2)
-        ax.set_xticks(result["grid"]["I"], [str(i) for i in result["grid"]["I"]])
-        ax.set_xlabel("candidate plans I")
-        ax.set_ylabel("team reward (mean ± std)")
-        ax.set_title(f"Search budget vs {p} (n={cells[0]['episodes']} per point)", fontsize=9)
-        ax.legend(fontsize=7)
+        _log2_reward_axes(ax, result["grid"]["I"], "candidate plans I",
+                          f"Search budget vs {p} (n={cells[0]['episodes']} per point)")
     save_figure(plt, fig, png, result)
 
 
@@ -140,12 +146,8 @@ def plot_horizon(result: dict, png: Path) -> None:
     plt, fig, axes = new_figure()
     ax = axes[0]
     _errorbar_lines(ax, result["horizons"], result["cells"], "plan_steps", result["partners"], "partner", "{}")
-    ax.set_xscale("log", base=2)
-    ax.set_xticks(result["horizons"], [str(h) for h in result["horizons"]])
-    ax.set_xlabel("planning horizon H_plan (actions executed per plan)")
-    ax.set_ylabel("team reward (mean ± std)")
-    ax.set_title(f"Planning horizon (n={result['cells'][0]['episodes']} per point)", fontsize=9)
-    ax.legend(fontsize=7)
+    _log2_reward_axes(ax, result["horizons"], "planning horizon H_plan (actions executed per plan)",
+                      f"Planning horizon (n={result['cells'][0]['episodes']} per point)")
     save_figure(plt, fig, png, result)
 
 
