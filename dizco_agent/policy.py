@@ -192,9 +192,9 @@ class DizcoPolicy(PolicyBase):
             while self._transitions:              # deque: appended by act, drained here (thread-safe)
                 prev, nxt = self._transitions.popleft()
                 self.partner_inference.update_transition(prev, nxt, ego_seat=0)
-        if mode == "infer" and self.partner_inference is not None and self.partner_inference.num_observations:
-            ids, weights = self.partner_inference.mix()
-            return PartnerCondition(tuple(int(i) for i in ids), tuple(float(w) for w in weights))
+            if self.partner_inference.num_observations:
+                ids, weights = self.partner_inference.mix()
+                return PartnerCondition(tuple(int(i) for i in ids), tuple(float(w) for w in weights))
         return PartnerCondition.unconditional()
 
     def _plan(self, context) -> np.ndarray:

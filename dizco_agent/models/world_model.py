@@ -62,7 +62,6 @@ class WorldModel(nn.Module):
         self.width, self.height = layout.width, layout.height
         self.dynamic = list(DYNAMIC_CHANNELS)
         self.frame_shape = (len(self.dynamic), self.width, self.height)
-        frame_dim = len(self.dynamic) * self.width * self.height
         self.edm = EDM(cfg.sigma_data, p_mean=cfg.log_sigma_mean, p_std=cfg.log_sigma_std)
         self.normalizer = Normalizer(NUM_CHANNELS)
         # The layout's static planes (W, Hg, 26): derived from the layout, so not saved.
@@ -120,13 +119,18 @@ class WorldModel(nn.Module):
 
     # ------------------------------------------------------------ the denoiser
 
+    def state_features(self, state) -> tuple[Tensor, Tensor]:
+        """Raw (B, W, Hg, 26) -> (normalised planes channels-first (B, 26, W, Hg), global embedding (B, D))."""
+        planes = self.normalizer.normalize(as_tensor(state, torch.float32, self.device))
+        return planes.permute(0, 3, 1, 2), self.state_encoder(planes)
+
     def condition(self, state: Tensor, actions: Tensor | None, partner: Tensor | None,
-                  state_embedding: Tensor | None = None) -> Condition:
-        """Embed the conditions once per sample call; None means dropped (the CFG null)."""
+                  features: tuple[Tensor, Tensor] | None = None) -> Condition:
+        """Embed the conditions; None means dropped (the CFG null). ``features``: ``state_features``
+        of ``state``, computed once when several variants share the state."""
         b = state.shape[0]
         dev = self.device
-        if state_embedding is None:
-            state_embedding = self.state_encoder(self.normalizer.normalize(as_tensor(state, torch.float32, dev)))
+        planes, state_embedding = self.state_features(state) if features is None else features
         if actions is None:
             actions = torch.full((b, self.cfg.horizon), NULL_ACTION, dtype=torch.long, device=dev)
         if partner is None:
@@ -137,7 +141,6 @@ class WorldModel(nn.Module):
         if partner.min() < 0 or partner.max() > self.cfg.num_partners:
             raise ValueError(f"partner ids must lie in [0, {self.cfg.num_partners}] "
                              f"({self.cfg.num_partners} = dropped)")
-        planes = self.normalizer.normalize(as_tensor(state, torch.float32, dev)).permute(0, 3, 1, 2)
         return Condition({"ctx": state_embedding + self.partner_embed(partner), "act": self.action_embed(actions),
                           "planes": planes})
 
@@ -185,11 +188,11 @@ class WorldModel(nn.Module):
             raise ValueError(f"unknown guidance conditions {sorted(unknown)}; use {GUIDED_CONDITIONS}")
         if any(given[n] is None for n in names):
             raise ValueError(f"guidance over {names} needs those conditions given")
-        s_emb = self.state_encoder(self.normalizer.normalize(state))
+        features = self.state_features(state)
 
         def variant(on: str | None) -> Condition:
             kept = {n: (given[n] if (n not in names or n == on) else None) for n in GUIDED_CONDITIONS}
-            return self.condition(state, kept["actions"], kept["partner"], state_embedding=s_emb)
+            return self.condition(state, kept["actions"], kept["partner"], features=features)
 
         conds = [variant(None)] + [variant(n) for n in names]
         weights = [float(guidance[n]) for n in names] if guidance else []
