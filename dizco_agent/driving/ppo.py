@@ -18,32 +18,58 @@ from pathlib import Path
 import numpy as np
 
 from dizco_envs import highway_merge_v0
+from dizco_envs.atomic_file import atomic_write
 from dizco_envs.highway_merge_v0 import HighwayMergeParallelEnv, agent_index
 
 DEFAULT_PPO = Path(__file__).resolve().parent / "models" / "ppo_merge_n2.zip"
 
 
 def train_ppo(out: str | Path, steps: int = 100_000, seed: int = 0, n_envs: int = 4, ramp_vehicle: float = 0.5,
-              progress: bool = True):
-    """Train and save (``out``, an SB3 ``.zip``); returns the model."""
+              progress: bool = True, chunk: int = 10_000, threads: int = 1):
+    """Train and save (``out``, an SB3 ``.zip``); returns the model.
+
+    Resumable: every ``chunk`` env steps the model is written atomically to ``OUT.partial.zip``;
+    a rerun with the same ``out`` continues from it (the rollout RNG then differs from an
+    uninterrupted run, the schedule and step count do not), and the finished model replaces it.
+    """
+    import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
 
+    torch.set_num_threads(threads)
+    out = Path(out)
+    partial = out.with_name(out.stem + ".partial.zip")
     vec = make_vec_env(lambda: highway_merge_v0.single_agent_env(n_vehicles=2, ramp_vehicle=ramp_vehicle,
                                                                  randomize_ego=True),
                        n_envs=n_envs, seed=seed)
-    batch = 64
-    model = PPO("MlpPolicy", vec, policy_kwargs={"net_arch": {"pi": [256, 256], "vf": [256, 256]}},
-                n_steps=batch * 12 // n_envs, batch_size=batch, n_epochs=10, learning_rate=5e-4, gamma=0.8,
-                seed=seed, device="cpu", verbose=0)
+    if partial.exists():
+        model = PPO.load(str(partial), env=vec, device="cpu")
+        print(f"resuming {partial} at {model.num_timesteps} env steps", file=sys.stderr)
+    else:
+        batch = 64
+        model = PPO("MlpPolicy", vec, policy_kwargs={"net_arch": {"pi": [256, 256], "vf": [256, 256]}},
+                    n_steps=batch * 12 // n_envs, batch_size=batch, n_epochs=10, learning_rate=5e-4, gamma=0.8,
+                    seed=seed, device="cpu", verbose=0)
     try:                    # SB3's progress bar needs the optional ``rich`` package
         import rich  # noqa: F401
     except ImportError:
         progress = False
-    model.learn(total_timesteps=steps, progress_bar=progress)
-    Path(out).parent.mkdir(parents=True, exist_ok=True)
-    model.save(str(out))
+    while model.num_timesteps < steps:
+        model.learn(total_timesteps=min(chunk, steps - model.num_timesteps), reset_num_timesteps=False,
+                    progress_bar=progress)
+        atomic_write(partial, lambda tmp: _save(model, tmp))
+        returns = [info["r"] for info in model.ep_info_buffer]
+        print(f"{model.num_timesteps} env steps, mean episode return {np.mean(returns) if returns else float('nan'):.2f}"
+              f" over the last {len(returns)} episodes", file=sys.stderr)
+    atomic_write(out, lambda tmp: _save(model, tmp))
+    partial.unlink(missing_ok=True)
     return model
+
+
+def _save(model, path: str) -> None:
+    # a file object, not a path: SB3 appends ".zip" to a path that lacks it (the temp file does)
+    with open(path, "wb") as f:
+        model.save(f)
 
 
 class PPODriver:
@@ -75,12 +101,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=100_000)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--n-envs", type=int, default=4)
+    p.add_argument("--chunk", type=int, default=10_000, help="env steps between resumable checkpoints")
+    p.add_argument("--threads", type=int, default=1, help="torch threads")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
     if a.steps < 1:
         print("error: --steps must be positive", file=sys.stderr)
         return 2
-    train_ppo(a.out, a.steps, a.seed, a.n_envs, progress=not a.no_progress)
+    train_ppo(a.out, a.steps, a.seed, a.n_envs, progress=not a.no_progress, chunk=a.chunk, threads=a.threads)
     print(f"saved {a.out}", file=sys.stderr)
     return 0
 
