@@ -67,6 +67,7 @@ class PPOConfig:
     snapshots: tuple[float, ...] = (0.0, 0.5, 1.0)
     checkpoint_every: int = 200_000
     torch_threads: int = 1
+    init_from: str = ""                # shipped actor whose weights start the policy (value net starts fresh)
     kind: str = "ppo"
 
 
@@ -90,6 +91,28 @@ def export_actor(model: PPO, cfg: PPOConfig, tag: str, stats: dict) -> Path:
     stem = CHECKPOINTS / cfg.layout / name
     save_actor(actor, meta, stem)
     return stem
+
+
+def init_actor_weights(model: PPO, cfg: PPOConfig) -> None:
+    """Start the SB3 policy from the shipped actor ``cfg.init_from`` (the inverse of ``export_actor``).
+
+    A warm start lets a best response keep a competent policy's skills while it adapts to a new
+    partner pool; the critic is left at its random init and learns from the first rollouts.
+    """
+    from .neural import CheckpointError, load_actor
+    actor, meta = load_actor(CHECKPOINTS / cfg.layout / cfg.init_from, layout=cfg.layout)
+    if tuple(meta.hidden) != tuple(cfg.hidden) or tuple(meta.obs_shape) != tuple(model.observation_space.shape):
+        raise CheckpointError(f"--init-from {cfg.init_from!r} has hidden {tuple(meta.hidden)} / obs {tuple(meta.obs_shape)}; "
+                              f"this run has hidden {tuple(cfg.hidden)} / obs {tuple(model.observation_space.shape)}")
+    policy = model.policy
+    linears = [m for m in policy.mlp_extractor.policy_net if isinstance(m, torch.nn.Linear)]
+    theirs = [m for m in actor.body if isinstance(m, torch.nn.Linear)]
+    with torch.no_grad():
+        for dst, src in zip(linears, theirs):
+            dst.weight.copy_(src.weight.float())
+            dst.bias.copy_(src.bias.float())
+        policy.action_net.weight.copy_(actor.head.weight.float())
+        policy.action_net.bias.copy_(actor.head.bias.float())
 
 
 def command_line(cfg: PPOConfig) -> str:
@@ -214,6 +237,8 @@ def train(cfg: PPOConfig) -> Path:
                     learning_rate=cfg.learning_rate, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda,
                     clip_range=cfg.clip_range, ent_coef=cfg.ent_coef, vf_coef=cfg.vf_coef, seed=cfg.seed,
                     policy_kwargs={"net_arch": list(cfg.hidden)}, device="cpu", verbose=0)
+        if cfg.init_from:
+            init_actor_weights(model, cfg)
     if hasattr(env, "set_learner"):
         env.set_learner(model.policy)
     callback = Progress(cfg, run_dir, done)

@@ -97,8 +97,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--include-crashes", action="store_true", help="train on crashed expert episodes too")
     p.add_argument("--device", default="cpu", help="cpu, cuda or auto")
     p.add_argument("--checkpoint-every", type=int, default=1000)
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's own choice)")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
+    if a.threads is not None:
+        import torch
+        torch.set_num_threads(a.threads)
     # Recorded in checkpoints and the export: the module form, never this machine's file paths.
     command = "python -m dizco_agent.driving.train " + shlex.join(sys.argv[1:] if argv is None else argv)
     try:

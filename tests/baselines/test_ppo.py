@@ -70,6 +70,24 @@ def test_export_matches_sb3_policy(tmp_dirs):
     assert torch.allclose(want, got, atol=2e-2)   # fp16 weights
 
 
+def test_init_from_starts_the_policy_at_a_shipped_actor(tmp_dirs):
+    from stable_baselines3 import PPO
+    env = SelfPlayVecEnv(2)
+    source = PPO("MlpPolicy", env, policy_kwargs={"net_arch": [32, 32]}, device="cpu", seed=1)
+    with torch.no_grad():   # SB3 initialises the action head near zero: make the teacher's logits distinct
+        source.policy.action_net.weight.normal_(0.0, 1.0)
+    ppo.export_actor(source, ppo.PPOConfig(name="teacher", hidden=(32, 32)), "final", {})
+    cfg = ppo.PPOConfig(name="student", hidden=(32, 32), init_from="teacher")
+    fresh = PPO("MlpPolicy", env, policy_kwargs={"net_arch": [32, 32]}, device="cpu", seed=2)
+    obs = torch.as_tensor(env.reset())
+    logits = lambda m: m.policy.get_distribution(obs).distribution.logits.detach()
+    assert not torch.allclose(logits(fresh), logits(source), atol=2e-2)
+    ppo.init_actor_weights(fresh, cfg)
+    assert torch.allclose(logits(fresh), logits(source), atol=2e-2)   # fp16 round trip
+    with pytest.raises(CheckpointError, match="hidden"):
+        ppo.init_actor_weights(fresh, replace(cfg, hidden=(64,)))
+
+
 def test_checkpoint_errors(tmp_dirs):
     from stable_baselines3 import PPO
     cfg = ppo.PPOConfig(name="bad", hidden=(8,))
