@@ -68,6 +68,15 @@ def _comedi(layout: str) -> list[PPOConfig]:
                               total_steps=5_000_000, snapshots=(1.0,))]
 
 
+def _expert(layout: str) -> list[PPOConfig]:
+    # Trained from scratch against the 24 partners (8M samples) the expert scored 0 with 9 of them
+    # and 34 on average; started at FCP's competent solo-capable policy and sampling the partners
+    # it does worst with (MEP's prioritization), it keeps FCP's skills and adapts to the rest.
+    return [replace(BASE, layout=layout, name="expert", seed=100, partners="training_population", init_from="fcp",
+                    prioritized_beta=3.0, shaping_frac=0.0, learning_rate=3e-4, total_steps=3_000_000,
+                    snapshots=(1.0,))]
+
+
 FAMILIES: dict[str, Family] = {
     "gamma": Family("GAMMA (Liang et al. 2024): best response to partners sampled from the population VAE "
                     "(z ~ N(0, I)); needs python -m baselines.gamma data / train first",
@@ -83,8 +92,9 @@ FAMILIES: dict[str, Family] = {
     "fcp": Family("FCP: best response to the self-play seeds' init/mid/final checkpoints",
                   _vs_pool("fcp", "fcp_pool", 5_000_000)),
     "ppo_bc": Family("PPO_BC (Carroll et al. 2019): best response to bc_train", _vs_pool("ppo_bc", "bc_train", 4_000_000)),
-    "expert": Family("the expert cooperator: best response to the whole training population",
-                     _vs_pool("expert", "training_population", 8_000_000)),
+    "expert": Family("the expert cooperator: best response to the whole training population, warm-started from "
+                     "FCP (needs the fcp family) with prioritized partner sampling, sparse reward",
+                     _expert),
 }
 
 
