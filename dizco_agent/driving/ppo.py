@@ -12,7 +12,10 @@ Hyper-parameters follow highway-env's SB3 PPO example (two 256-unit layers, lr 5
 from __future__ import annotations
 
 import argparse
+import json
+import shlex
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -25,18 +28,21 @@ DEFAULT_PPO = Path(__file__).resolve().parent / "models" / "ppo_merge_n2.zip"
 
 
 def train_ppo(out: str | Path, steps: int = 100_000, seed: int = 0, n_envs: int = 4, ramp_vehicle: float = 0.5,
-              progress: bool = True, chunk: int = 10_000, threads: int = 1):
+              progress: bool = True, chunk: int = 10_000, threads: int = 1,
+              command: str = "python -m dizco_agent.driving.ppo"):
     """Train and save (``out``, an SB3 ``.zip``); returns the model.
 
     Resumable: every ``chunk`` env steps the model is written atomically to ``OUT.partial.zip``;
     a rerun with the same ``out`` continues from it (the rollout RNG then differs from an
     uninterrupted run, the schedule and step count do not), and the finished model replaces it.
+    ``OUT.json`` beside it records the command, config, steps and final training return.
     """
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
 
     torch.set_num_threads(threads)
+    start = time.time()
     out = Path(out)
     partial = out.with_name(out.stem + ".partial.zip")
     vec = make_vec_env(lambda: highway_merge_v0.single_agent_env(n_vehicles=2, ramp_vehicle=ramp_vehicle,
@@ -63,6 +69,13 @@ def train_ppo(out: str | Path, steps: int = 100_000, seed: int = 0, n_envs: int 
               f" over the last {len(returns)} episodes", file=sys.stderr)
     atomic_write(out, lambda tmp: _save(model, tmp))
     partial.unlink(missing_ok=True)
+    returns = [info["r"] for info in model.ep_info_buffer]
+    record = {"command": command, "config": {"steps": steps, "seed": seed, "n_envs": n_envs, "ramp_vehicle": ramp_vehicle,
+                                             "n_vehicles": 2, "randomize_ego": True},
+              "timesteps": int(model.num_timesteps), "final_mean_return": round(float(np.mean(returns)), 3) if returns else None,
+              "wall_s_this_run": round(time.time() - start, 1)}
+    text = json.dumps(record, indent=1)
+    atomic_write(out.with_suffix(".json"), lambda tmp: Path(tmp).write_text(text))
     return model
 
 
@@ -108,7 +121,9 @@ def main(argv: list[str] | None = None) -> int:
     if a.steps < 1:
         print("error: --steps must be positive", file=sys.stderr)
         return 2
-    train_ppo(a.out, a.steps, a.seed, a.n_envs, progress=not a.no_progress, chunk=a.chunk, threads=a.threads)
+    command = "python -m dizco_agent.driving.ppo " + shlex.join(sys.argv[1:] if argv is None else argv)
+    train_ppo(a.out, a.steps, a.seed, a.n_envs, progress=not a.no_progress, chunk=a.chunk, threads=a.threads,
+              command=command)
     print(f"saved {a.out}", file=sys.stderr)
     return 0
 
