@@ -147,6 +147,7 @@ class HighwayMergeParallelEnv(SharedSpaces, ParallelEnv):
 def parallel_env(n_vehicles: int = 2, idm_vehicles: tuple[int, ...] | str = "none",
                  idm_agents: tuple[int, ...] | str = "none", ramp_vehicle: float | bool = True,
                  horizon: int = 40, observed_vehicles: int = 5, randomize_ego: bool = False,
+                 traffic_speed: tuple[float, float] = (28.5, 31.5),
                  render_mode: str | None = None) -> HighwayMergeParallelEnv:
     """The merge road with ``n_vehicles`` vehicles; bad values raise ``ValueError`` naming the problem.
 
@@ -154,10 +155,11 @@ def parallel_env(n_vehicles: int = 2, idm_vehicles: tuple[int, ...] | str = "non
     or indices. ``idm_agents``: agents driven by IDM/MOBIL whose actions are ignored (to score
     highway-env's driver). ``ramp_vehicle``: probability (or bool) that vehicle 1 starts on the ramp.
     ``randomize_ego``: vehicle 0 starts on a random lane and speed instead of merge-v0's spot.
+    ``traffic_speed``: (low, high) m/s of the highway cars' start and cruise speed.
     """
     cfg = MergeConfig(n_vehicles=n_vehicles, idm_vehicles=idm_vehicles, idm_agents=idm_agents,
                       ramp_vehicle=ramp_vehicle, horizon=horizon, observed_vehicles=observed_vehicles,
-                      randomize_ego=randomize_ego)
+                      randomize_ego=randomize_ego, traffic_speed=traffic_speed)
     return HighwayMergeParallelEnv(cfg, render_mode=render_mode)
 
 
@@ -195,8 +197,10 @@ class SingleAgentMergeEnv(gym.Env):
 
 def single_agent_env(n_vehicles: int = 2, ramp_vehicle: float | bool = True, horizon: int = 40,
                      observed_vehicles: int = 5, randomize_ego: bool = False,
+                     traffic_speed: tuple[float, float] = (28.5, 31.5),
                      render_mode: str | None = None) -> SingleAgentMergeEnv:
     """vehicle_0 as a gymnasium env among N - 1 IDM/MOBIL drivers (the setting SB3 PPO trains in)."""
     return SingleAgentMergeEnv(parallel_env(n_vehicles, idm_vehicles="others", ramp_vehicle=ramp_vehicle,
                                             horizon=horizon, observed_vehicles=observed_vehicles,
-                                            randomize_ego=randomize_ego, render_mode=render_mode))
+                                            randomize_ego=randomize_ego, traffic_speed=traffic_speed,
+                                            render_mode=render_mode))

@@ -8,7 +8,11 @@ Episode k uses seed ``seed + k``; vehicle 1 starts on the ramp with probability
 world model sees both kinds of neighbour it will be composed over), and vehicle_0 starts on a
 random lane and speed (``randomize_ego``): the expert then wants to change lane or speed and
 is sometimes blocked by the neighbour, the "do not move into that car" knowledge a
-two-vehicle model needs once it is composed over a crowded road.
+two-vehicle model needs once it is composed over a crowded road. A highway neighbour cruises
+at a speed drawn from ``traffic_speed`` (15..30 m/s, where the evaluation traffic starts at
+30 +- 1.5): with traffic at one speed the expert braked in 38 of 12,013 decisions, so the model
+never learnt to brake behind the slowed cars that queue at the merge when N grows, and the
+composed planner ran into them.
 
 Crashes: an episode where the expert crashed is kept on disk (``end = "crash"``) but, by
 default, left out of the training windows - the world model imitates the expert's safe
@@ -49,6 +53,7 @@ class ExpertDataConfig:
     n_vehicles: int = 2                # paper: trained on two-vehicle interactions only
     ramp_vehicle: float = 0.5          # probability that vehicle 1 starts on the access ramp
     randomize_ego: bool = True         # vehicle_0 on a random lane / speed (scenario module doc)
+    traffic_speed: tuple[float, float] = (15.0, 30.0)   # highway car's cruise speed (module doc)
     horizon: int = 40
     budget: int = 75                   # tree-search simulated steps per decision
     gamma: float = 0.7
@@ -66,7 +71,7 @@ def play_episode(cfg: ExpertDataConfig, index: int, expert: TreeSearchExpert | N
     """One expert episode: ``states`` (T+1, N, 7), ``actions`` (T,), ``rewards`` (T,), ``end``, ``seed``."""
     env = highway_merge_v0.parallel_env(n_vehicles=cfg.n_vehicles, idm_vehicles="others",
                                         ramp_vehicle=cfg.ramp_vehicle, horizon=cfg.horizon,
-                                        randomize_ego=cfg.randomize_ego)
+                                        randomize_ego=cfg.randomize_ego, traffic_speed=cfg.traffic_speed)
     expert = expert or TreeSearchExpert(TreeSearchConfig(budget=cfg.budget, gamma=cfg.gamma))
     expert.reset()
     seed = cfg.seed + index
@@ -98,10 +103,11 @@ def collect(out_dir: str | Path, cfg: ExpertDataConfig = ExpertDataConfig(), pro
     """
     out = Path(out_dir)
     manifest = out / MANIFEST
-    want = {k: v for k, v in asdict(cfg).items() if k != "episodes"}
+    want = {k: v for k, v in json.loads(json.dumps(asdict(cfg))).items() if k != "episodes"}   # tuples as lists
     if manifest.exists():
         have = json.loads(manifest.read_text())
         old = {k: v for k, v in have.get("config", {}).items() if k != "episodes"}
+        old.setdefault("traffic_speed", [28.5, 31.5])     # data made before the field existed
         if old != want:
             raise ValueError(f"{out} holds expert data made with {old}, not {want}; use another folder")
     _write_json(manifest, {"config": asdict(cfg), "format": "one npz per episode (see dizco_agent.driving.dataset)"})
@@ -194,6 +200,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--n-vehicles", type=int, default=d.n_vehicles)
     p.add_argument("--ramp-vehicle", type=float, default=d.ramp_vehicle)
     p.add_argument("--fixed-ego", action="store_true", help="vehicle_0 always at merge-v0's start")
+    p.add_argument("--traffic-speed", type=float, nargs=2, default=list(d.traffic_speed), metavar=("LOW", "HIGH"),
+                   help="m/s range of the highway car's cruise speed")
     p.add_argument("--horizon", type=int, default=d.horizon)
     p.add_argument("--budget", type=int, default=d.budget)
     p.add_argument("--gamma", type=float, default=d.gamma)
@@ -202,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     try:
         cfg = ExpertDataConfig(episodes=a.episodes, n_vehicles=a.n_vehicles, ramp_vehicle=a.ramp_vehicle,
-                               randomize_ego=not a.fixed_ego, horizon=a.horizon, budget=a.budget,
+                               randomize_ego=not a.fixed_ego, traffic_speed=tuple(a.traffic_speed), horizon=a.horizon, budget=a.budget,
                                gamma=a.gamma, seed=a.seed)
         out = collect(a.out, cfg, progress=not a.no_progress)
     except ValueError as e:

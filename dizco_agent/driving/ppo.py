@@ -1,7 +1,7 @@
 """The model-free baseline of Fig. 6: SB3 PPO on vehicle_0 of the two-vehicle merge.
 
 Trained only on N = 2 (vehicle 1 on the ramp half of the time, vehicle_0 on a random lane and
-speed: the scenes of the expert data) and
+speed, a highway neighbour at 15..30 m/s: the scenes of the expert data) and
 evaluated zero-shot on N = 2..8 like the world model. The observation is the Kinematics
 (V, 7) block, whose size does not depend on N, so the same network runs on any road.
 Hyper-parameters follow highway-env's SB3 PPO example (two 256-unit layers, lr 5e-4, gamma
@@ -24,11 +24,13 @@ from dizco_envs import highway_merge_v0
 from dizco_envs.atomic_file import atomic_write
 from dizco_envs.highway_merge_v0 import HighwayMergeParallelEnv, agent_index
 
+from .dataset import ExpertDataConfig
+
 DEFAULT_PPO = Path(__file__).resolve().parent / "models" / "ppo_merge_n2.zip"
 
 
 def train_ppo(out: str | Path, steps: int = 100_000, seed: int = 0, n_envs: int = 4, ramp_vehicle: float = 0.5,
-              progress: bool = True, chunk: int = 10_000, threads: int = 1,
+              traffic_speed: tuple[float, float] = ExpertDataConfig.traffic_speed, progress: bool = True, chunk: int = 10_000, threads: int = 1,
               command: str = "python -m dizco_agent.driving.ppo"):
     """Train and save (``out``, an SB3 ``.zip``); returns the model.
 
@@ -46,7 +48,7 @@ def train_ppo(out: str | Path, steps: int = 100_000, seed: int = 0, n_envs: int 
     out = Path(out)
     partial = out.with_name(out.stem + ".partial.zip")
     vec = make_vec_env(lambda: highway_merge_v0.single_agent_env(n_vehicles=2, ramp_vehicle=ramp_vehicle,
-                                                                 randomize_ego=True),
+                                                                 randomize_ego=True, traffic_speed=traffic_speed),
                        n_envs=n_envs, seed=seed)
     if partial.exists():
         model = PPO.load(str(partial), env=vec, device="cpu")
@@ -71,7 +73,7 @@ def train_ppo(out: str | Path, steps: int = 100_000, seed: int = 0, n_envs: int 
     partial.unlink(missing_ok=True)
     returns = [info["r"] for info in model.ep_info_buffer]
     record = {"command": command, "config": {"steps": steps, "seed": seed, "n_envs": n_envs, "ramp_vehicle": ramp_vehicle,
-                                             "n_vehicles": 2, "randomize_ego": True},
+                                             "traffic_speed": list(traffic_speed), "n_vehicles": 2, "randomize_ego": True},
               "timesteps": int(model.num_timesteps), "final_mean_return": round(float(np.mean(returns)), 3) if returns else None,
               "wall_s_this_run": round(time.time() - start, 1)}
     text = json.dumps(record, indent=1)

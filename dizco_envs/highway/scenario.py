@@ -16,7 +16,9 @@ Scene layout (deterministic given the seed):
 - with ``ramp_vehicle`` (a probability; True = 1) vehicle 1 starts on the access ramp at
   x ~ 110 +- 20 m, ~20 m/s (merge-v0's merging car, jittered so that episodes differ);
 - every other vehicle starts on a random highway lane at x in [0, 180] m, at least 15 m from
-  any vehicle of its lane (merge-generic-v0's spawn rule), 30 +- 1.5 m/s.
+  any vehicle of its lane (merge-generic-v0's spawn rule), at a speed drawn from ``traffic_speed``
+  (default 30 +- 1.5 m/s; the training data widens it to slow drivers, see
+  ``dizco_agent.driving.dataset``), which IDM keeps as its cruise speed.
 
 Everything is computed per vehicle, so any vehicle can be an agent: ``features`` (the raw
 Kinematics 7-tuple), ``observe`` (highway-env's normalised Kinematics observation, rebuilt in
@@ -97,6 +99,7 @@ class MergeConfig:
     horizon: int = 40                        # decisions (s) before truncation; ~12 needed at 30 m/s
     observed_vehicles: int = 5               # Kinematics rows (highway-env's default)
     randomize_ego: bool = False              # vehicle 0 on a random lane / speed (see module doc)
+    traffic_speed: tuple[float, float] = (28.5, 31.5)   # m/s range of the highway cars' start (= cruise) speed
 
     def __post_init__(self):
         n = self.n_vehicles
@@ -121,6 +124,10 @@ class MergeConfig:
         object.__setattr__(self, "ramp_vehicle", p)
         if not isinstance(self.randomize_ego, (bool, np.bool_)):
             raise ValueError(f"randomize_ego must be a bool, got {self.randomize_ego!r}")
+        speeds = tuple(float(v) for v in self.traffic_speed) if np.ndim(self.traffic_speed) == 1 else ()
+        if len(speeds) != 2 or not 0.0 < speeds[0] <= speeds[1] <= 40.0:
+            raise ValueError(f"traffic_speed must be (low, high) m/s with 0 < low <= high <= 40, got {self.traffic_speed!r}")
+        object.__setattr__(self, "traffic_speed", speeds)
         for name, lo in (("horizon", 1), ("observed_vehicles", 1)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
@@ -183,7 +190,8 @@ class MergeScenario(MergeEnv):
             for _ in range(SPAWN_TRIES):
                 lane = int(rng.integers(2))
                 x = float(rng.uniform(*HIGHWAY_SPAWN))
-                speed = 30.0 + float(rng.uniform(-1.5, 1.5))
+                # IDM cruises at its start speed (ControlledVehicle's target_speed default)
+                speed = float(rng.uniform(*cfg.traffic_speed))
                 if all(abs(x - p) > SPAWN_GAP for p in spawned[lane]):
                     spawned[lane].append(x)
                     fleet.append(make(i, ("a", "b", lane), x, speed))

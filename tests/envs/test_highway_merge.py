@@ -126,6 +126,9 @@ def test_idm_agent_ignores_actions():
     ({"horizon": 0}, "horizon must be an integer >= 1"),
     ({"observed_vehicles": 0}, "observed_vehicles"),
     ({"render_mode": "human"}, "unknown render_mode"),
+    ({"traffic_speed": (30.0, 20.0)}, "traffic_speed must be"),
+    ({"traffic_speed": (0.0, 20.0)}, "traffic_speed must be"),
+    ({"traffic_speed": 25.0}, "traffic_speed must be"),
 ])
 def test_bad_config(kwargs, message):
     with pytest.raises(ValueError, match=message):
@@ -154,6 +157,20 @@ def test_config_indices_and_probability():
         env.reset(seed=seed)
         starts.add(env.scenario.ramp_start)
     assert starts == {True, False}
+
+
+def test_traffic_speed_sets_the_highway_cars_cruise_speed():
+    env = highway_merge_v0.parallel_env(n_vehicles=6, idm_vehicles="others", traffic_speed=(15.0, 20.0))
+    default = highway_merge_v0.parallel_env(n_vehicles=6, idm_vehicles="others")
+    for seed in range(3):
+        env.reset(seed=seed)
+        default.reset(seed=seed)
+        slow, usual = env.state()[2:, 3], default.state()[2:, 3]      # vehicles 2.. are highway cars
+        assert ((15.0 <= slow) & (slow <= 20.0)).all() and ((28.5 <= usual) & (usual <= 31.5)).all()
+        assert all(v.target_speed == pytest.approx(v.speed) for v in env.scenario.fleet[2:])
+    for _ in range(3):                                  # IDM keeps cruising at the slow speed
+        env.step({"vehicle_0": 1})
+    assert (env.state()[2:, 3] <= 20.5).all()
 
 
 def test_randomize_ego_moves_the_ego():
