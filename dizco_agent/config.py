@@ -98,12 +98,18 @@ class SamplerConfig:
 
 @dataclass(frozen=True)
 class PlannerConfig:
-    """Algorithm 1's knobs. Paper (offline): I=10, J=5; real time: I=5, J=2; H=32, H_plan=8, rtg=150."""
+    """Algorithm 1's knobs. Paper (offline): I=10, J=5; real time: I=5, J=2; H=32, H_plan=8, rtg=150.
+    Ours differ from the paper's where a comment says why (H_plan, grounding_margin)."""
 
     num_candidates: int = 5            # I
     sims_per_candidate: int = 2        # J
     horizon: int = 32                  # H_fixed
-    plan_steps: int = 8                # H_plan <= H_fixed: actions executed from the best plan
+    # H_plan <= H_fixed: actions executed from the best plan before re-planning. The paper's 8 plays
+    # a quarter of a second open-loop; our proposer's sequences drift from the partner within a few
+    # steps. Picked with the training partner bc_train only (4 episodes per seat, counter circuit):
+    # proposer alone 15 at H_plan 8, 30 at 4, 60 at 2, 67.5 at 1; full DiZCo 20 at 8, 40 at 2
+    # (2 per seat). 2 keeps a plan every other step within the real-time budget.
+    plan_steps: int = 2
     reward_to_go: float = 150.0
     reward_shaping: float = 0.0        # RewardConfig.shaping_weight of R (0: R is the team reward)
     # Inverse dynamics keeps the plan's own action while its successor is within this many cells
