@@ -1,13 +1,16 @@
 """The zero-shot coordination table: team reward with the held-out human proxy.
 
-    python -m benchmarks.zsc_table [--episodes 10] [--layouts counter_circuit multi_strategy]
+    python -m benchmarks.zsc_table [--episodes 5] [--layouts counter_circuit multi_strategy]
                                    [--methods dizco_infer fcp ...] [--json PATH] [--seed 0]
 
 Rows are methods, columns layouts; each cell is the team reward of the method with the
 held-out ``human_proxy`` over 400-step episodes, mean ± std over ``--episodes`` episodes in
 EACH seat (the method as player_0, then as player_1; reported together, and per seat in the
 JSON), beside the paper's figure. A method whose checkpoints are not shipped on a layout is
-listed as "not shipped" - never filled in. Seeds are fixed and printed.
+listed as "not shipped" - never filled in. Seeds are fixed and printed. The default of 5
+episodes per seat keeps the main job near 25 minutes on 2 cores: a DiZCo cell re-plans every
+other step (about 30 s per 400-step episode on one core); ``--episodes 10`` gives the 20
+episodes per cell of the issue's target in about twice the time.
 
 The Multi-Strategy proxy: no human data exists for that layout, so its ``human_proxy`` is the
 Counter-Circuit human-test-split BC network applied to Multi-Strategy's featurized state (see
@@ -153,7 +156,7 @@ def _run_cells(jobs: list[tuple[str, str, str, int, int]], workers: int) -> list
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--episodes", type=int, default=10, help="episodes per seat (20 per cell)")
+    parser.add_argument("--episodes", type=int, default=5, help="episodes per seat (10 per cell)")
     parser.add_argument("--layouts", nargs="+", default=list(LAYOUTS), choices=LAYOUTS)
     parser.add_argument("--methods", nargs="+", default=[m.name for m in METHODS],
                         choices=[m.name for m in METHODS])
