@@ -75,15 +75,10 @@ def export_actor(model: PPO, cfg: PPOConfig, tag: str, stats: dict) -> Path:
     """Copy the SB3 policy's actor (flatten -> policy MLP -> action head) into a shippable MlpActor."""
     obs_shape = tuple(model.observation_space.shape)
     actor = MlpActor(int(np.prod(obs_shape)), cfg.hidden, activation="tanh")
-    policy = model.policy
-    linears = [m for m in policy.mlp_extractor.policy_net if isinstance(m, torch.nn.Linear)]
-    ours = [m for m in actor.body if isinstance(m, torch.nn.Linear)]
     with torch.no_grad():
-        for src, dst in zip(linears, ours):
-            dst.weight.copy_(src.weight)
-            dst.bias.copy_(src.bias)
-        actor.head.weight.copy_(policy.action_net.weight)
-        actor.head.bias.copy_(policy.action_net.bias)
+        for sb3, ours in _paired_layers(model, actor):
+            ours.weight.copy_(sb3.weight)
+            ours.bias.copy_(sb3.bias)
     name = cfg.name if tag == "final" else f"{cfg.name}_{tag}"
     meta = ActorMeta(name=name, layout=cfg.layout, obs_type="lossless", obs_shape=obs_shape, hidden=cfg.hidden,
                      activation="tanh", kind=cfg.kind, command=command_line(cfg),
@@ -104,15 +99,18 @@ def init_actor_weights(model: PPO, cfg: PPOConfig) -> None:
     if tuple(meta.hidden) != tuple(cfg.hidden) or tuple(meta.obs_shape) != tuple(model.observation_space.shape):
         raise CheckpointError(f"--init-from {cfg.init_from!r} has hidden {tuple(meta.hidden)} / obs {tuple(meta.obs_shape)}; "
                               f"this run has hidden {tuple(cfg.hidden)} / obs {tuple(model.observation_space.shape)}")
-    policy = model.policy
-    linears = [m for m in policy.mlp_extractor.policy_net if isinstance(m, torch.nn.Linear)]
-    theirs = [m for m in actor.body if isinstance(m, torch.nn.Linear)]
     with torch.no_grad():
-        for dst, src in zip(linears, theirs):
-            dst.weight.copy_(src.weight.float())
-            dst.bias.copy_(src.bias.float())
-        policy.action_net.weight.copy_(actor.head.weight.float())
-        policy.action_net.bias.copy_(actor.head.bias.float())
+        for sb3, ours in _paired_layers(model, actor):
+            sb3.weight.copy_(ours.weight.float())
+            sb3.bias.copy_(ours.bias.float())
+
+
+def _paired_layers(model: PPO, actor: MlpActor) -> list[tuple[torch.nn.Linear, torch.nn.Linear]]:
+    """(SB3 layer, MlpActor layer) pairs: the policy MLP's linears, then the action head."""
+    policy = model.policy
+    sb3 = [m for m in policy.mlp_extractor.policy_net if isinstance(m, torch.nn.Linear)] + [policy.action_net]
+    ours = [m for m in actor.body if isinstance(m, torch.nn.Linear)] + [actor.head]
+    return list(zip(sb3, ours))
 
 
 def command_line(cfg: PPOConfig) -> str:

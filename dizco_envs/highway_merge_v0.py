@@ -147,7 +147,7 @@ class HighwayMergeParallelEnv(SharedSpaces, ParallelEnv):
 def parallel_env(n_vehicles: int = 2, idm_vehicles: tuple[int, ...] | str = "none",
                  idm_agents: tuple[int, ...] | str = "none", ramp_vehicle: float | bool = True,
                  horizon: int = 40, observed_vehicles: int = 5, randomize_ego: bool = False,
-                 traffic_speed: tuple[float, float] = (28.5, 31.5),
+                 traffic_speed: tuple[float, float] = MergeConfig.traffic_speed,
                  render_mode: str | None = None) -> HighwayMergeParallelEnv:
     """The merge road with ``n_vehicles`` vehicles; bad values raise ``ValueError`` naming the problem.
 
@@ -197,7 +197,7 @@ class SingleAgentMergeEnv(gym.Env):
 
 def single_agent_env(n_vehicles: int = 2, ramp_vehicle: float | bool = True, horizon: int = 40,
                      observed_vehicles: int = 5, randomize_ego: bool = False,
-                     traffic_speed: tuple[float, float] = (28.5, 31.5),
+                     traffic_speed: tuple[float, float] = MergeConfig.traffic_speed,
                      render_mode: str | None = None) -> SingleAgentMergeEnv:
     """vehicle_0 as a gymnasium env among N - 1 IDM/MOBIL drivers (the setting SB3 PPO trains in)."""
     return SingleAgentMergeEnv(parallel_env(n_vehicles, idm_vehicles="others", ramp_vehicle=ramp_vehicle,

@@ -42,6 +42,7 @@ from baselines.tree_search import TreeSearchConfig, TreeSearchExpert
 from dizco_agent.train import _write_json
 from dizco_envs.atomic_file import atomic_write
 from dizco_envs import highway_merge_v0
+from dizco_envs.highway.scenario import MergeConfig
 
 EGO = "vehicle_0"
 MANIFEST = "manifest.json"
@@ -107,7 +108,7 @@ def collect(out_dir: str | Path, cfg: ExpertDataConfig = ExpertDataConfig(), pro
     if manifest.exists():
         have = json.loads(manifest.read_text())
         old = {k: v for k, v in have.get("config", {}).items() if k != "episodes"}
-        old.setdefault("traffic_speed", [28.5, 31.5])     # data made before the field existed
+        old.setdefault("traffic_speed", list(MergeConfig.traffic_speed))   # data made before the field existed
         if old != want:
             raise ValueError(f"{out} holds expert data made with {old}, not {want}; use another folder")
     _write_json(manifest, {"config": asdict(cfg), "format": "one npz per episode (see dizco_agent.driving.dataset)"})

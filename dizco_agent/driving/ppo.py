@@ -66,19 +66,24 @@ def train_ppo(out: str | Path, steps: int = 100_000, seed: int = 0, n_envs: int 
         model.learn(total_timesteps=min(chunk, steps - model.num_timesteps), reset_num_timesteps=False,
                     progress_bar=progress)
         atomic_write(partial, lambda tmp: _save(model, tmp))
-        returns = [info["r"] for info in model.ep_info_buffer]
-        print(f"{model.num_timesteps} env steps, mean episode return {np.mean(returns) if returns else float('nan'):.2f}"
-              f" over the last {len(returns)} episodes", file=sys.stderr)
+        print(f"{model.num_timesteps} env steps, mean episode return {_recent_return(model):.2f}"
+              f" over the last {len(model.ep_info_buffer)} episodes", file=sys.stderr)
     atomic_write(out, lambda tmp: _save(model, tmp))
     partial.unlink(missing_ok=True)
-    returns = [info["r"] for info in model.ep_info_buffer]
+    final = _recent_return(model)
     record = {"command": command, "config": {"steps": steps, "seed": seed, "n_envs": n_envs, "ramp_vehicle": ramp_vehicle,
                                              "traffic_speed": list(traffic_speed), "n_vehicles": 2, "randomize_ego": True},
-              "timesteps": int(model.num_timesteps), "final_mean_return": round(float(np.mean(returns)), 3) if returns else None,
+              "timesteps": int(model.num_timesteps), "final_mean_return": None if np.isnan(final) else round(final, 3),
               "wall_s_this_run": round(time.time() - start, 1)}
     text = json.dumps(record, indent=1)
     atomic_write(out.with_suffix(".json"), lambda tmp: Path(tmp).write_text(text))
     return model
+
+
+def _recent_return(model) -> float:
+    """Mean return of SB3's buffer of recent episodes (NaN before the first one ends)."""
+    returns = [info["r"] for info in model.ep_info_buffer]
+    return float(np.mean(returns)) if returns else float("nan")
 
 
 def _save(model, path: str) -> None:
