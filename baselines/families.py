@@ -68,11 +68,17 @@ def _comedi(layout: str) -> list[PPOConfig]:
                               total_steps=5_000_000, snapshots=(1.0,))]
 
 
+# The expert's starting policy. Trained from scratch against the 24 partners (8M samples) the
+# counter-circuit expert scored 0 with 9 of them and 34 on average; started at FCP's competent
+# policy and sampling the partners it does worst with (MEP's prioritization), it keeps FCP's
+# skills and adapts to the rest. On multi-strategy FCP scores 0 with bc_train and the FCP-started
+# expert only 12.5, so it starts at PPO_BC there (47.5 with bc_train) instead.
+EXPERT_INIT = {"counter_circuit": "fcp", "multi_strategy": "ppo_bc"}
+
+
 def _expert(layout: str) -> list[PPOConfig]:
-    # Trained from scratch against the 24 partners (8M samples) the expert scored 0 with 9 of them
-    # and 34 on average; started at FCP's competent solo-capable policy and sampling the partners
-    # it does worst with (MEP's prioritization), it keeps FCP's skills and adapts to the rest.
-    return [replace(BASE, layout=layout, name="expert", seed=100, partners="training_population", init_from="fcp",
+    return [replace(BASE, layout=layout, name="expert", seed=100, partners="training_population",
+                    init_from=EXPERT_INIT.get(layout, "fcp"),
                     prioritized_beta=3.0, shaping_frac=0.0, learning_rate=3e-4, total_steps=3_000_000,
                     snapshots=(1.0,))]
 
@@ -93,7 +99,7 @@ FAMILIES: dict[str, Family] = {
                   _vs_pool("fcp", "fcp_pool", 5_000_000)),
     "ppo_bc": Family("PPO_BC (Carroll et al. 2019): best response to bc_train", _vs_pool("ppo_bc", "bc_train", 4_000_000)),
     "expert": Family("the expert cooperator: best response to the whole training population, warm-started from "
-                     "FCP (needs the fcp family) with prioritized partner sampling, sparse reward",
+                     "FCP (multi_strategy: PPO_BC; needs that family) with prioritized partner sampling, sparse reward",
                      _expert),
 }
 

@@ -4,8 +4,8 @@ GAMMA (Liang et al. 2024, "Learning to Cooperate with Humans using Generative Ag
 VAE to trajectories of a population of partners and trains cooperators against partners sampled
 from it. Its data here comes from two sources:
 
-- ``collect_population``: the training partners of the layout (``registry.training_population_names``,
-  whatever is shipped when it runs) playing with themselves and with a few others in the batched
+- ``collect_population``: the training partners of the layout (the manifest,
+  ``registry.training_population``) playing with themselves and with a few others in the batched
   engine. Every seat of every episode is cut into ``chunk_len``-step chunks, labelled with the
   policy that played it. Observations are the ego-first lossless planes, which are small
   integers, so they are stored exactly as uint8.
@@ -132,8 +132,9 @@ class DataConfig:
 
 
 def population_names(layout: str) -> list[str]:
-    from .registry import available, training_population_names
-    return training_population_names(available(layout))
+    # The manifest's partners, so GAMMA's VAE models the population DiZCo's data comes from.
+    from .registry import training_population
+    return [e.name for e in training_population(layout)]
 
 
 def pairings(names: list[str], cross_partners: int, seed: int) -> list[tuple[str, str]]:

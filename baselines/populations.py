@@ -73,37 +73,39 @@ class PopulationPartner:
 
 @dataclass(frozen=True)
 class Pool:
-    """A named pool: a predicate over the layout's shipped policy names."""
+    """A named pool: picks, from the layout's shipped policy names, those that make the pool."""
 
     description: str
-    select: Callable[[list[str]], list[str]]
+    select: Callable[[list[str], str], list[str]]   # (shipped names, layout) -> members
 
 
-def _fcp_pool(names: list[str]) -> list[str]:
+def _fcp_pool(names: list[str], layout: str) -> list[str]:
     # FCP (Strouse et al. 2021): every self-play seed at its init, mid and final checkpoints.
     return sorted(n for n in names if n.startswith("sp_s"))
 
 
-def _training_population(names: list[str]) -> list[str]:
-    from .registry import training_population_names
-    return training_population_names(names)
+def _training_population(names: list[str], layout: str) -> list[str]:
+    # The manifest, not a name pattern: policies shipped later (CoMeDi members, say) must not
+    # change who the expert trains with unless the manifest is rewritten on purpose.
+    from .registry import training_population
+    return [e.name for e in training_population(layout) if e.name in names]
 
 
-def _mep_members(names: list[str]) -> list[str]:
+def _mep_members(names: list[str], layout: str) -> list[str]:
     # MEP stage 1: the final checkpoints of the members trained so far.
     return sorted(n for n in names if n.startswith("mep_s") and n[5:].isdigit())
 
 
-def _mep_pool(names: list[str]) -> list[str]:
+def _mep_pool(names: list[str], layout: str) -> list[str]:
     # MEP stage 2: every member at its init, mid and final checkpoints.
     return sorted(n for n in names if n.startswith("mep_s"))
 
 
-def _comedi_members(names: list[str]) -> list[str]:
+def _comedi_members(names: list[str], layout: str) -> list[str]:
     return sorted(n for n in names if n.startswith("comedi_s") and n[8:].isdigit())
 
 
-def _comedi_pool(names: list[str]) -> list[str]:
+def _comedi_pool(names: list[str], layout: str) -> list[str]:
     return sorted(n for n in names if n.startswith("comedi_s"))
 
 
@@ -113,7 +115,7 @@ POOLS: dict[str, Pool] = {
     "mep_members": Pool("MEP members' final checkpoints (stage 1 entropy bonus)", _mep_members),
     "mep_pool": Pool("MEP members at init, mid and final (stage 2 partners)", _mep_pool),
     "fcp_pool": Pool("self-play seeds at init, mid and final checkpoints", _fcp_pool),
-    "bc_train": Pool("the BC policy of the train split of the human data", lambda names: ["bc_train"]),
+    "bc_train": Pool("the BC policy of the train split of the human data", lambda names, layout: ["bc_train"]),
     "training_population": Pool("the whole training population of the manifest", _training_population),
 }
 
@@ -123,8 +125,9 @@ def pool_names(pool: str, layout: str, exclude: str = "") -> list[str]:
     from .registry import HELD_OUT, available
     if pool not in POOLS:
         raise ValueError(f"unknown pool {pool!r}; valid pools: {', '.join(POOLS)}")
-    names = [n for n in POOLS[pool].select(available(layout)) if n != exclude and not n.startswith(exclude + "_")] \
-        if exclude else POOLS[pool].select(available(layout))
+    names = POOLS[pool].select(available(layout), layout)
+    if exclude:
+        names = [n for n in names if n != exclude and not n.startswith(exclude + "_")]
     if any(n in HELD_OUT for n in names):
         raise ValueError(f"held-out partners {HELD_OUT} never join a training pool")
     return names

@@ -12,6 +12,10 @@ steps the way rl-agents counts them: ``budget // 5`` expansions of the leaf with
 upper bound, each expansion stepping one copy per available meta-action. The action played is
 the root child with the best ``lower`` value (ties: higher ``upper``, then lower action id).
 
+``lane_change_cost`` makes the planner prefer following a slower car to overtaking it (merge-v0's
+own lane-change penalty, 0.05 before normalisation, is smaller than one step of the speed
+reward, so the unmodified planner overtakes whenever it can - see ``dizco_agent.driving.dataset``).
+
 How episode ends are valued (the tail credited after a terminal node, per remaining step):
 
 - a crash of the planned vehicle: ``crash_value`` (0 - no reward ever again, the worst outcome
@@ -31,6 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from dizco_envs.highway.scenario import ACTIONS, IDLE, MergeScenario
+
+LANE_CHANGES = (ACTIONS.index("LANE_LEFT"), ACTIONS.index("LANE_RIGHT"))
 from dizco_envs.highway_merge_v0 import HighwayMergeParallelEnv, agent_index
 
 
@@ -42,6 +48,7 @@ class TreeSearchConfig:
     finish_value: float | None = None  # per-step value after the road end / horizon; None: last reward
     partner_action: int = IDLE         # assumed action of the other learned agents in the look-ahead
     reuse_subtree: bool = False        # keep the played branch for the next decision (rl-agents "subtree")
+    lane_change_cost: float = 0.0      # subtracted from the planned vehicle's reward per lane change (a preference)
 
     def __post_init__(self):
         n = len(ACTIONS)
@@ -53,6 +60,8 @@ class TreeSearchConfig:
             v = getattr(self, name)
             if v is not None and not 0.0 <= v <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1] (rewards are normalised), got {v!r}")
+        if not 0.0 <= self.lane_change_cost <= 1.0:
+            raise ValueError(f"lane_change_cost must be in [0, 1] (rewards are normalised), got {self.lane_change_cost!r}")
         if self.partner_action not in range(n):
             raise ValueError(f"partner_action must be in 0..{n - 1}, got {self.partner_action!r}")
 
@@ -87,7 +96,8 @@ class OptimisticPlanner:
         if vehicle in fleet:
             actions[vehicle] = action
         sc.step_joint(actions)
-        reward = float(np.clip(sc.merge_reward(vehicle, action)[0], 0.0, 1.0))
+        cost = self.cfg.lane_change_cost if action in LANE_CHANGES else 0.0
+        reward = float(np.clip(sc.merge_reward(vehicle, action)[0] - cost, 0.0, 1.0))
         child = _Node(node, sc, reward, node.depth + 1)
         self._value(child, sc, vehicle, horizon)
         self.env_steps += 1

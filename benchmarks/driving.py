@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from dizco_agent.driving.dataset import ExpertDataConfig
 from dizco_agent.train import _write_json
 from dizco_envs import highway_merge_v0
 from dizco_envs.highway.scenario import IDLE
@@ -60,7 +61,8 @@ class IDMDriver:
 def make_driver(method: str, args: argparse.Namespace):
     if method == "tree_search":
         from baselines.tree_search import TreeSearchConfig, TreeSearchExpert
-        return TreeSearchExpert(TreeSearchConfig(budget=args.budget, gamma=args.gamma))
+        return TreeSearchExpert(TreeSearchConfig(budget=args.budget, gamma=args.gamma,
+                                                 lane_change_cost=args.lane_change_cost))
     if method == "idm":
         return IDMDriver()
     if method == "ppo":
@@ -141,6 +143,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--horizon", type=int, default=40)
     p.add_argument("--budget", type=int, default=75, help="tree-search budget")
     p.add_argument("--gamma", type=float, default=0.7, help="tree-search discount")
+    p.add_argument("--lane-change-cost", type=float, default=ExpertDataConfig.lane_change_cost,
+                   help="tree-search lane-change cost (default: the expert that made the world model's data)")
     p.add_argument("--world-model", default=str(DEFAULT_MODEL), help="exported model stem")
     p.add_argument("--ppo", default=str(DEFAULT_PPO), help="SB3 PPO .zip")
     p.add_argument("--samples", type=int, default=4, help="world-model trajectories per decision")

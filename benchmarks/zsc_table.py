@@ -32,6 +32,7 @@ from tqdm import tqdm
 from baselines import registry
 from baselines.evaluate import play_pair
 from baselines.policy import Policy
+from dizco_envs.atomic_file import atomic_write
 
 # The paper's table (team reward with the held-out human proxy; Counter Circuit, Multi-Strategy).
 PAPER = {
@@ -154,6 +155,20 @@ def _run_cells(jobs: list[tuple[str, str, str, int, int]], workers: int) -> list
     return results
 
 
+def _kept_rows(path: Path | None, episodes: int, seed: int, replaced: set[str]) -> list[dict]:
+    """Rows of ``path`` for methods not in ``replaced``; refuses a table made with other settings."""
+    if path is None:
+        raise SystemExit("--merge needs --json PATH (the table to fill in)")
+    if not path.exists():
+        return []
+    old = json.loads(path.read_text())
+    if old.get("episodes_per_seat") != episodes or old.get("seeds", [None])[0] != seed:
+        raise SystemExit(f"--merge: {path} was made with {old.get('episodes_per_seat')} episodes per seat and seed "
+                         f"{old.get('seeds', [None])[0]}, this run uses {episodes} and {seed}; cells of different "
+                         "runs are not comparable, start a new file")
+    return [r for r in old["rows"] if r["method"] not in replaced]
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--episodes", type=int, default=5, help="episodes per seat (10 per cell)")
@@ -162,12 +177,15 @@ def main(argv: list[str] | None = None) -> int:
                         choices=[m.name for m in METHODS])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", type=Path)
+    parser.add_argument("--merge", action="store_true",
+                        help="keep the rows of other methods already in --json (same episodes and seed) and "
+                             "replace only those of --methods: the table can be filled in one method at a time")
     parser.add_argument("--workers", type=int, default=2, help="processes, one core each (cells are independent)")
     args = parser.parse_args(argv)
     import time
     t0 = time.perf_counter()
     methods = [m for m in METHODS if m.name in args.methods]
-    rows = []
+    rows = _kept_rows(args.json, args.episodes, args.seed, {m.name for m in methods}) if args.merge else []
     jobs = [(m, lay, p) for m in methods for lay in args.layouts for p in ("human_proxy", "scripted_human_like")]
     results = _run_cells([(m.name, lay, p, args.episodes, args.seed) for m, lay, p in jobs], args.workers)
     for (m, lay, partner), res in zip(jobs, results):
@@ -177,26 +195,30 @@ def main(argv: list[str] | None = None) -> int:
                                    else {**res, "shipped": True})})
     print(f"seeds: method {args.seed}/{args.seed + 2}, partner {args.seed + 1}/{args.seed + 3}; "
           f"{args.episodes} episodes of 400 steps per seat (both seats reported together)")
-    for lay in args.layouts:
+    layouts = [lay for lay in LAYOUTS if any(r["layout"] == lay for r in rows)]
+    for lay in layouts:
         print(f"- {lay}: {PROXY_NOTE[lay]}")
-    head = " | ".join(f"{lay} (ours) | {lay} (paper) | {lay} with human_like" for lay in args.layouts)
-    print(f"\n| method | {head} |\n|---|" + "---|" * (3 * len(args.layouts)))
+    head = " | ".join(f"{lay} (ours) | {lay} (paper) | {lay} with human_like" for lay in layouts)
+    print(f"\n| method | {head} |\n|---|" + "---|" * (3 * len(layouts)))
 
-    def cell(method: str, lay: str, partner: str) -> dict:
-        return next(r for r in rows if r["method"] == method and r["layout"] == lay and r["partner"] == partner)
+    def cell(method: str, lay: str, partner: str) -> str:
+        r = next((r for r in rows if r["method"] == method and r["layout"] == lay and r["partner"] == partner), None)
+        return "not run" if r is None else "not shipped" if not r["shipped"] else f"{r['mean']:.1f} ± {r['std']:.1f}"
 
-    for m in methods:
+    listed = {r["method"] for r in rows}
+    for m in [m for m in METHODS if m.name in listed]:
         parts = []
-        for lay in args.layouts:
-            proxy, hl = cell(m.name, lay, "human_proxy"), cell(m.name, lay, "scripted_human_like")
-            fmt = (lambda r: "not shipped" if not r["shipped"] else f"{r['mean']:.1f} ± {r['std']:.1f}")
-            parts += [fmt(proxy), "" if proxy["paper"] is None else f"{proxy['paper']:.1f}", fmt(hl)]
+        for lay in layouts:
+            paper = PAPER.get(m.paper_key, (None, None))[LAYOUTS.index(lay)] if m.paper_key else None
+            parts += [cell(m.name, lay, "human_proxy"), "" if paper is None else f"{paper:.1f}",
+                      cell(m.name, lay, "scripted_human_like")]
         print(f"| {m.name} | " + " | ".join(parts) + " |")
     if args.json:
-        args.json.write_text(json.dumps({"rows": rows, "proxy": PROXY_NOTE, "seeds": [args.seed, args.seed + 1,
-                                                                                     args.seed + 2, args.seed + 3],
-                                         "episodes_per_seat": args.episodes,
-                                         "wall_s": round(time.perf_counter() - t0, 1)}, indent=1))
+        doc = {"rows": rows, "proxy": PROXY_NOTE, "seeds": [args.seed, args.seed + 1, args.seed + 2, args.seed + 3],
+               "episodes_per_seat": args.episodes, "wall_s": round(time.perf_counter() - t0, 1)}
+        if args.merge:   # wall time of this run only; the kept rows came from earlier runs
+            doc["merged"] = True
+        atomic_write(args.json, lambda tmp: Path(tmp).write_text(json.dumps(doc, indent=1)))
     print(f"\nwall time {time.perf_counter() - t0:.0f} s ({args.workers} worker processes)")
     return 0
 

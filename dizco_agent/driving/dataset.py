@@ -12,7 +12,12 @@ two-vehicle model needs once it is composed over a crowded road. A highway neigh
 at a speed drawn from ``traffic_speed`` (15..30 m/s, where the evaluation traffic starts at
 30 +- 1.5): with traffic at one speed the expert braked in 38 of 12,013 decisions, so the model
 never learnt to brake behind the slowed cars that queue at the merge when N grows, and the
-composed planner ran into them.
+composed planner ran into them. With slow neighbours it still braked in only 23 of 8,411
+decisions: with one other car on a two-lane road a lane change is always open, and merge-v0's
+lane-change penalty is smaller than one step of its speed reward, so the tree search overtakes
+every time. The expert therefore pays ``lane_change_cost`` (0.3 of the normalised reward) per
+lane change: it follows a car that is a little slower and overtakes one that is much slower,
+so both answers appear in the two-vehicle data, as a crowded road needs.
 
 Crashes: an episode where the expert crashed is kept on disk (``end = "crash"``) but, by
 default, left out of the training windows - the world model imitates the expert's safe
@@ -58,6 +63,7 @@ class ExpertDataConfig:
     horizon: int = 40
     budget: int = 75                   # tree-search simulated steps per decision
     gamma: float = 0.7
+    lane_change_cost: float = 0.3      # the expert follows a slower car rather than overtake (module doc)
     seed: int = 0
 
     def __post_init__(self):
@@ -65,7 +71,10 @@ class ExpertDataConfig:
             raise ValueError(f"episodes must be a positive integer, got {self.episodes!r}")
         if self.n_vehicles < 2:
             raise ValueError(f"expert episodes need n_vehicles >= 2 (an ego and a neighbour), got {self.n_vehicles}")
-        TreeSearchConfig(budget=self.budget, gamma=self.gamma)        # validates both
+        self.expert_config()                                            # validates budget, gamma, cost
+
+    def expert_config(self) -> TreeSearchConfig:
+        return TreeSearchConfig(budget=self.budget, gamma=self.gamma, lane_change_cost=self.lane_change_cost)
 
 
 def play_episode(cfg: ExpertDataConfig, index: int, expert: TreeSearchExpert | None = None) -> dict[str, np.ndarray]:
@@ -73,7 +82,7 @@ def play_episode(cfg: ExpertDataConfig, index: int, expert: TreeSearchExpert | N
     env = highway_merge_v0.parallel_env(n_vehicles=cfg.n_vehicles, idm_vehicles="others",
                                         ramp_vehicle=cfg.ramp_vehicle, horizon=cfg.horizon,
                                         randomize_ego=cfg.randomize_ego, traffic_speed=cfg.traffic_speed)
-    expert = expert or TreeSearchExpert(TreeSearchConfig(budget=cfg.budget, gamma=cfg.gamma))
+    expert = expert or TreeSearchExpert(cfg.expert_config())
     expert.reset()
     seed = cfg.seed + index
     env.reset(seed=seed)
@@ -108,14 +117,15 @@ def collect(out_dir: str | Path, cfg: ExpertDataConfig = ExpertDataConfig(), pro
     if manifest.exists():
         have = json.loads(manifest.read_text())
         old = {k: v for k, v in have.get("config", {}).items() if k != "episodes"}
-        old.setdefault("traffic_speed", list(MergeConfig.traffic_speed))   # data made before the field existed
+        old.setdefault("traffic_speed", list(MergeConfig.traffic_speed))   # data made before the fields existed
+        old.setdefault("lane_change_cost", 0.0)
         if old != want:
             raise ValueError(f"{out} holds expert data made with {old}, not {want}; use another folder")
     _write_json(manifest, {"config": asdict(cfg), "format": "one npz per episode (see dizco_agent.driving.dataset)"})
     todo = [k for k in range(cfg.episodes) if not _episode_path(out, k).exists()]
     from tqdm import tqdm
     bar = tqdm(total=cfg.episodes, initial=cfg.episodes - len(todo), desc="expert episodes", disable=not progress)
-    expert = TreeSearchExpert(TreeSearchConfig(budget=cfg.budget, gamma=cfg.gamma))
+    expert = TreeSearchExpert(cfg.expert_config())
     for k in todo:
         ep = play_episode(cfg, k, expert)
         atomic_write(_episode_path(out, k), lambda p: _save_npz(p, ep))
@@ -206,13 +216,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--horizon", type=int, default=d.horizon)
     p.add_argument("--budget", type=int, default=d.budget)
     p.add_argument("--gamma", type=float, default=d.gamma)
+    p.add_argument("--lane-change-cost", type=float, default=d.lane_change_cost)
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
     try:
         cfg = ExpertDataConfig(episodes=a.episodes, n_vehicles=a.n_vehicles, ramp_vehicle=a.ramp_vehicle,
                                randomize_ego=not a.fixed_ego, traffic_speed=tuple(a.traffic_speed), horizon=a.horizon, budget=a.budget,
-                               gamma=a.gamma, seed=a.seed)
+                               gamma=a.gamma, lane_change_cost=a.lane_change_cost, seed=a.seed)
         out = collect(a.out, cfg, progress=not a.no_progress)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)

@@ -73,8 +73,22 @@ def test_expert_drives_a_short_episode_and_reuses_its_tree():
     assert expert.planner.root is child                                # same state: subtree kept
 
 
+def test_lane_change_cost_lowers_only_lane_change_rewards():
+    env = highway_merge_v0.parallel_env(n_vehicles=3, idm_vehicles="others")
+    env.reset(seed=2)
+    plain = OptimisticPlanner(TreeSearchConfig(budget=5))
+    costly = OptimisticPlanner(TreeSearchConfig(budget=5, lane_change_cost=0.3))
+    plain.plan(env.scenario, 0)
+    costly.plan(env.scenario, 0)
+    assert 0 in plain.root.children                                    # LANE_LEFT is available here
+    for a, child in plain.root.children.items():
+        want = max(child.reward - 0.3, 0.0) if a in (0, 2) else child.reward
+        assert costly.root.children[a].reward == pytest.approx(want)
+
+
 @pytest.mark.parametrize("kwargs, message", [({"budget": 4}, "budget"), ({"gamma": 1.0}, "gamma"),
-                                             ({"crash_value": -1}, "crash_value"), ({"partner_action": 7}, "partner")])
+                                             ({"crash_value": -1}, "crash_value"), ({"partner_action": 7}, "partner"),
+                                             ({"lane_change_cost": 2.0}, "lane_change_cost")])
 def test_tree_search_config_errors(kwargs, message):
     with pytest.raises(ValueError, match=message):
         TreeSearchConfig(**kwargs)

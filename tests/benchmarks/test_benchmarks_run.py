@@ -51,3 +51,19 @@ def test_zsc_table_tiny(tmp_path, capsys, monkeypatch, workers):
     assert rows[("proposer_only", "human_proxy")]["paper"] == 56.8
     assert "counter_circuit" in doc["proxy"] and len(doc["seeds"]) == 4
     assert "| bc_train |" in capsys.readouterr().out
+
+
+def test_zsc_table_merge_fills_in_one_method_at_a_time(tmp_path, capsys):
+    from benchmarks import zsc_table
+    out = tmp_path / "zsc.json"
+    base = ["--episodes", "1", "--layouts", "counter_circuit", "--workers", "1", "--json", str(out)]
+    zsc_table.main(base + ["--methods", "bc_train"])
+    first = json.loads(out.read_text())["rows"]
+    zsc_table.main(base + ["--methods", "self_play", "--merge"])
+    doc = json.loads(out.read_text())
+    assert doc["merged"] and {r["method"] for r in doc["rows"]} == {"bc_train", "self_play"}
+    assert [r for r in doc["rows"] if r["method"] == "bc_train"] == first    # kept as they were
+    second_table = capsys.readouterr().out.split("wall time")[1]
+    assert "| bc_train |" in second_table and "| self_play |" in second_table
+    with pytest.raises(SystemExit, match="episodes per seat"):
+        zsc_table.main(["--episodes", "2"] + base[2:] + ["--methods", "bc_train", "--merge"])
