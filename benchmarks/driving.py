@@ -21,8 +21,9 @@ return grows with the time taken and a slow driver collects more), ``distance`` 
 along the road), ``speed`` (mean speed over its decisions, m/s) and ``collision_rate`` (fraction
 of episodes where it crashed). ``--json``
 writes ``{"rows": [{"method", "n_vehicles", "reward", "reward_se", "distance", "speed",
-"collision_rate", "episodes", ...the other standard errors}]}`` after every row, and a rerun
-with the same file keeps finished rows (resumable).
+"collision_rate", "episodes", "setup", ...the other standard errors}]}`` after every row, and a
+rerun with the same file keeps finished rows whose ``setup`` (driver knobs, model file digests,
+seeds) is unchanged (resumable; a retrained model's rows are recomputed).
 """
 from __future__ import annotations
 
@@ -75,6 +76,25 @@ def make_driver(method: str, args: argparse.Namespace):
     cfg = DrivingPlannerConfig(mode=method.split("_", 1)[1], samples=args.samples,
                                sampler=SamplerConfig(steps=args.sampler_steps), seed=args.seed)
     return WorldModelPlanner(model, cfg)
+
+
+def _digest(path: str | Path) -> str:
+    import hashlib
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:12]
+
+
+def driver_setup(method: str, args: argparse.Namespace) -> dict[str, Any]:
+    """Everything that decides a row besides N and the episode count: a rerun keeps a row only
+    when its setup is unchanged, so a retrained model or a new knob never reuses stale rows."""
+    common = {"seed": args.seed, "horizon": args.horizon}
+    per_method = {
+        "tree_search": lambda: {"budget": args.budget, "gamma": args.gamma, "lane_change_cost": args.lane_change_cost},
+        "idm": lambda: {},
+        "ppo": lambda: {"ppo": _digest(args.ppo)},
+    }
+    world_model = lambda: {"world_model": _digest(Path(args.world_model).with_suffix(".safetensors")),
+                           "samples": args.samples, "sampler_steps": args.sampler_steps}
+    return {**common, **per_method.get(method, world_model)()}
 
 
 def run_episode(driver, n_vehicles: int, seed: int, horizon: int = 40) -> dict[str, float]:
@@ -163,9 +183,11 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    setups = {m: driver_setup(m, a) for m in a.methods}
     rows: list[dict[str, Any]] = []
     if a.json and Path(a.json).exists():
-        rows = [r for r in json.loads(Path(a.json).read_text()).get("rows", []) if r.get("episodes") == a.episodes]
+        rows = [r for r in json.loads(Path(a.json).read_text()).get("rows", []) if r.get("episodes") == a.episodes
+                and r["method"] in setups and r.get("setup") == setups[r["method"]]]
     done = {(r["method"], r["n_vehicles"]) for r in rows}
     todo = [(m, n) for m in a.methods for n in ns if (m, n) not in done]
     from tqdm import tqdm
@@ -175,7 +197,7 @@ def main(argv: list[str] | None = None) -> int:
         for e in range(a.episodes):
             eps.append(run_episode(drivers[method], n, a.seed + e, a.horizon))
             bar.update(1)
-        rows.append(summarise(method, n, eps))
+        rows.append({**summarise(method, n, eps), "setup": setups[method]})
         bar.set_postfix(method=method, n=n, reward=f"{rows[-1]['reward']:.2f}")
         if a.json:
             _write_json(Path(a.json), {"rows": rows})

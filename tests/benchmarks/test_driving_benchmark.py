@@ -41,6 +41,14 @@ def test_all_methods_json_png_and_resume(tmp_path, models, monkeypatch):
     # A rerun with the same file keeps the finished rows instead of playing them again.
     monkeypatch.setattr(driving, "run_episode", lambda *a, **k: pytest.fail("finished rows were replayed"))
     assert driving.main(args) == 0
+    # A changed setup (here the expert's lane-change cost) replays that method's rows only.
+    played = []
+    monkeypatch.setattr(driving, "run_episode", lambda drv, n, *a, **k: played.append((drv.name, n)) or
+                        {m: 0.0 for m in driving.METRICS} | {"speed": 1.0})
+    assert driving.main(args + ["--lane-change-cost", "0.5"]) == 0
+    assert sorted(set(played)) == [("tree_search", 2), ("tree_search", 3)]
+    rows = json.loads(out.read_text())["rows"]
+    assert {r["setup"]["lane_change_cost"] for r in rows if r["method"] == "tree_search"} == {0.5}
 
 
 def test_idm_row_is_highway_env_driving():
