@@ -110,6 +110,8 @@ METHODS: tuple[Method, ...] = (
            _proposer_only),
     Method("gamma_ha", "GAMMA-style: PPO vs partners sampled from the human-adapted VAE", "gamma_ha",
            _shipped("gamma_ha")),
+    Method("gamma", "GAMMA-style without human adaptation: PPO vs partners sampled from the population VAE", None,
+           _shipped("gamma")),
     Method("comedi", "CoMeDi-style: best response to the cross-play-minimising population", "comedi",
            _shipped("comedi")),
     Method("mep", "MEP: prioritized best response to the maximum-entropy population", "mep", _shipped("mep")),
@@ -155,8 +157,8 @@ def _run_cells(jobs: list[tuple[str, str, str, int, int]], workers: int) -> list
     return results
 
 
-def _kept_rows(path: Path | None, episodes: int, seed: int, replaced: set[str]) -> list[dict]:
-    """Rows of ``path`` for methods not in ``replaced``; refuses a table made with other settings."""
+def _kept_rows(path: Path | None, episodes: int, seed: int, replaced: set[tuple[str, str]]) -> list[dict]:
+    """Rows of ``path`` whose (method, layout) is not in ``replaced``; refuses a table made with other settings."""
     if path is None:
         raise SystemExit("--merge needs --json PATH (the table to fill in)")
     if not path.exists():
@@ -166,7 +168,7 @@ def _kept_rows(path: Path | None, episodes: int, seed: int, replaced: set[str]) 
         raise SystemExit(f"--merge: {path} was made with {old.get('episodes_per_seat')} episodes per seat and seed "
                          f"{old.get('seeds', [None])[0]}, this run uses {episodes} and {seed}; cells of different "
                          "runs are not comparable, start a new file")
-    return [r for r in old["rows"] if r["method"] not in replaced]
+    return [r for r in old["rows"] if (r["method"], r["layout"]) not in replaced]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -178,14 +180,15 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", type=Path)
     parser.add_argument("--merge", action="store_true",
-                        help="keep the rows of other methods already in --json (same episodes and seed) and "
-                             "replace only those of --methods: the table can be filled in one method at a time")
+                        help="keep the rows already in --json (same episodes and seed) and replace only those of "
+                             "--methods on --layouts: the table can be filled in one method and layout at a time")
     parser.add_argument("--workers", type=int, default=2, help="processes, one core each (cells are independent)")
     args = parser.parse_args(argv)
     import time
     t0 = time.perf_counter()
     methods = [m for m in METHODS if m.name in args.methods]
-    rows = _kept_rows(args.json, args.episodes, args.seed, {m.name for m in methods}) if args.merge else []
+    rows = _kept_rows(args.json, args.episodes, args.seed, {(m.name, lay) for m in methods for lay in args.layouts}) \
+        if args.merge else []
     jobs = [(m, lay, p) for m in methods for lay in args.layouts for p in ("human_proxy", "scripted_human_like")]
     results = _run_cells([(m.name, lay, p, args.episodes, args.seed) for m, lay, p in jobs], args.workers)
     for (m, lay, partner), res in zip(jobs, results):

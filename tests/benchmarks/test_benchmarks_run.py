@@ -63,7 +63,14 @@ def test_zsc_table_merge_fills_in_one_method_at_a_time(tmp_path, capsys):
     doc = json.loads(out.read_text())
     assert doc["merged"] and {r["method"] for r in doc["rows"]} == {"bc_train", "self_play"}
     assert [r for r in doc["rows"] if r["method"] == "bc_train"] == first    # kept as they were
-    second_table = capsys.readouterr().out.split("wall time")[1]
-    assert "| bc_train |" in second_table and "| self_play |" in second_table
+    # Another layout of a method already in the table adds its rows and keeps the first layout's.
+    zsc_table.main(["--episodes", "1", "--layouts", "multi_strategy", "--workers", "1", "--json", str(out),
+                    "--methods", "bc_train", "--merge"])
+    rows = json.loads(out.read_text())["rows"]
+    assert [r for r in rows if r["method"] == "bc_train" and r["layout"] == "counter_circuit"] == first
+    assert {r["layout"] for r in rows if r["method"] == "bc_train"} == {"counter_circuit", "multi_strategy"}
+    tables = capsys.readouterr().out.split("wall time")
+    assert "| bc_train |" in tables[1] and "| self_play |" in tables[1]
+    assert "counter_circuit (ours)" in tables[2] and "multi_strategy (ours)" in tables[2]
     with pytest.raises(SystemExit, match="episodes per seat"):
         zsc_table.main(["--episodes", "2"] + base[2:] + ["--methods", "bc_train", "--merge"])
