@@ -62,8 +62,14 @@ COMEDI_SEEDS = (0, 1, 2)
 
 
 def _comedi(layout: str) -> list[PPOConfig]:
+    # Members after the first start at the first one's weights. Trained from scratch, the cross-play
+    # penalty (-0.5 x team reward with a competent earlier member) was learnt before cooking was:
+    # on counter circuit both later members settled on blocking the kitchen and scored 0 in
+    # self-play too. Started competent, the self-play kitchens (twice the cross-play ones) keep them
+    # cooking while cross-play pushes their conventions away from the earlier members'.
     members = [replace(BASE, layout=layout, name=f"comedi_s{s}", seed=400 + s, total_steps=4_000_000,
-                       xp_min_pool="comedi_members", xp_coef=0.5) for s in COMEDI_SEEDS]
+                       xp_min_pool="comedi_members", xp_coef=0.5, init_from="comedi_s0" if s else "")
+               for s in COMEDI_SEEDS]
     return members + [replace(BASE, layout=layout, name="comedi", seed=500, partners="comedi_pool",
                               total_steps=5_000_000, snapshots=(1.0,))]
 

@@ -1,0 +1,32 @@
+"""The family recipes: each is a list of PPO configs trained in order; orders and warm starts matter."""
+import pytest
+
+from baselines.families import FAMILIES
+from baselines.populations import POOLS
+
+GENERATIVE = ("gamma_vae", "gamma_vae_ha")      # GAMMA's partner sources: VAEs, not pools of checkpoints
+
+
+@pytest.mark.parametrize("layout", ["counter_circuit", "multi_strategy"])
+def test_every_family_names_known_pools_and_earlier_warm_starts(layout):
+    for family in FAMILIES.values():
+        cfgs = family.configs(layout)
+        names = [c.name for c in cfgs]
+        assert len(set(names)) == len(names) and all(c.layout == layout for c in cfgs)
+        for i, c in enumerate(cfgs):
+            assert c.partners in ("", *POOLS, *GENERATIVE)
+            assert c.entropy_pool in ("", *POOLS) and c.xp_min_pool in ("", *POOLS)
+            if c.init_from in names:                      # warm start inside a family: trained before
+                assert names.index(c.init_from) < i
+
+
+def test_comedi_members_after_the_first_start_competent():
+    cfgs = FAMILIES["comedi"].configs("counter_circuit")
+    members = [c for c in cfgs if c.xp_min_pool]
+    assert members[0].init_from == "" and all(c.init_from == members[0].name for c in members[1:])
+    assert cfgs[-1].partners == "comedi_pool" and cfgs[-1].snapshots == (1.0,)
+
+
+def test_expert_warm_start_per_layout():
+    assert FAMILIES["expert"].configs("counter_circuit")[0].init_from == "fcp"
+    assert FAMILIES["expert"].configs("multi_strategy")[0].init_from == "ppo_bc"
