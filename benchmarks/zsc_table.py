@@ -187,10 +187,13 @@ def main(argv: list[str] | None = None) -> int:
     import time
     t0 = time.perf_counter()
     methods = [m for m in METHODS if m.name in args.methods]
-    rows = _kept_rows(args.json, args.episodes, args.seed, {(m.name, lay) for m in methods for lay in args.layouts}) \
-        if args.merge else []
+    replaced = {(m.name, lay) for m in methods for lay in args.layouts}
+    if args.merge:
+        _kept_rows(args.json, args.episodes, args.seed, replaced)       # a mismatched file fails before the run
     jobs = [(m, lay, p) for m in methods for lay in args.layouts for p in ("human_proxy", "scripted_human_like")]
     results = _run_cells([(m.name, lay, p, args.episodes, args.seed) for m, lay, p in jobs], args.workers)
+    # Read the kept rows only now, so rows another run merged in meanwhile are kept too.
+    rows = _kept_rows(args.json, args.episodes, args.seed, replaced) if args.merge else []
     for (m, lay, partner), res in zip(jobs, results):
         paper = PAPER.get(m.paper_key, (None, None))[LAYOUTS.index(lay)] if m.paper_key else None
         rows.append({"method": m.name, "layout": lay, "partner": partner, "paper": paper if partner == "human_proxy"
