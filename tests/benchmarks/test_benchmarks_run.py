@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from benchmarks import crossplay, env_speed
@@ -74,3 +75,18 @@ def test_zsc_table_merge_fills_in_one_method_at_a_time(tmp_path, capsys):
     assert "counter_circuit (ours)" in tables[2] and "multi_strategy (ours)" in tables[2]
     with pytest.raises(SystemExit, match="episodes per seat"):
         zsc_table.main(["--episodes", "2"] + base[2:] + ["--methods", "bc_train", "--merge"])
+
+
+def test_population_scores_use_the_training_manifest_only(tmp_path, capsys):
+    from baselines import registry
+    from benchmarks import population_scores
+    out = tmp_path / "pop.json"
+    population_scores.main(["--layout", "multi_strategy", "--policies", "fcp", "--episodes", "1", "--json", str(out)])
+    row = json.loads(out.read_text())["rows"][0]
+    manifest = [e.name for e in registry.training_population("multi_strategy")]
+    assert sorted(row["per_partner"]) == sorted(manifest)                # every training partner, no held-out one
+    assert row["mean"] == pytest.approx(np.mean(list(row["per_partner"].values())))
+    assert row["zeros"] == sum(v == 0 for v in row["per_partner"].values())
+    assert "| fcp |" in capsys.readouterr().out
+    with pytest.raises(SystemExit, match="not shipped"):
+        population_scores.main(["--layout", "multi_strategy", "--policies", "no_such_policy"])

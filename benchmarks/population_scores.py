@@ -1,0 +1,68 @@
+"""How well each cooperator plays with the TRAINING population (never the held-out partners).
+
+    python -m benchmarks.population_scores --layout counter_circuit [--policies expert fcp ...]
+                                           [--episodes 4] [--seed 7] [--json PATH]
+
+For every policy: the team reward with each partner of the layout's manifest
+(``baselines.training_population``), ``--episodes`` 400-step episodes in each seat, and over the
+partners their mean, how many partners it scores 0 with, and the score with ``bc_train``. This is
+the yardstick used to choose the expert that generates DiZCo's data (``baselines.families
+expert``): the held-out human proxy is not consulted, so choosing by it leaks nothing.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from baselines import registry
+from baselines.evaluate import play_both_seats
+from dizco_envs.atomic_file import atomic_write
+from dizco_envs.overcooked.layouts import available_layouts
+
+COOPERATORS = ("expert", "fcp", "mep", "comedi", "gamma", "gamma_ha", "ppo_bc")
+
+
+def population_scores(layout: str, policy: str, episodes: int, seed: int) -> dict:
+    partners = [e.name for e in registry.training_population(layout) if e.name != policy]
+    ego = registry.load(policy, layout=layout)
+    per = {}
+    for name in partners:
+        first, second = play_both_seats(layout, ego, registry.load(name, layout=layout), episodes=episodes, seed=seed)
+        per[name] = float(np.mean(first.returns + second.returns))
+    values = np.array(list(per.values()))
+    return {"policy": policy, "mean": float(values.mean()), "zeros": int((values == 0).sum()),
+            "partners": len(values), "bc_train": per.get("bc_train"), "per_partner": per}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--layout", default="counter_circuit", choices=available_layouts())
+    parser.add_argument("--policies", nargs="+", help=f"default: the shipped ones of {', '.join(COOPERATORS)}")
+    parser.add_argument("--episodes", type=int, default=4, help="episodes per seat and partner")
+    parser.add_argument("--seed", type=int, default=7)
+    parser.add_argument("--json", type=Path)
+    args = parser.parse_args(argv)
+    shipped = registry.available(args.layout)
+    names = args.policies or [n for n in COOPERATORS if n in shipped]
+    missing = [n for n in names if n not in shipped]
+    if missing:
+        raise SystemExit(f"error: {missing} are not shipped for {args.layout!r}; shipped: {', '.join(shipped)}")
+    rows = [population_scores(args.layout, n, args.episodes, args.seed)
+            for n in tqdm(names, desc=f"population scores {args.layout}", unit="policy")]
+    print(f"{args.layout}: team reward with each training partner, {args.episodes} episodes per seat, seed {args.seed}\n")
+    print("| policy | mean over partners | partners scored 0 with | with bc_train |\n|---|---|---|---|")
+    for r in rows:
+        bc = "" if r["bc_train"] is None else f"{r['bc_train']:.1f}"
+        print(f"| {r['policy']} | {r['mean']:.1f} | {r['zeros']}/{r['partners']} | {bc} |")
+    if args.json:
+        doc = {"layout": args.layout, "episodes_per_seat": args.episodes, "seed": args.seed, "rows": rows}
+        atomic_write(args.json, lambda tmp: Path(tmp).write_text(json.dumps(doc, indent=1)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
