@@ -15,9 +15,13 @@ never learnt to brake behind the slowed cars that queue at the merge when N grow
 composed planner ran into them. With slow neighbours it still braked in only 23 of 8,411
 decisions: with one other car on a two-lane road a lane change is always open, and merge-v0's
 lane-change penalty is smaller than one step of its speed reward, so the tree search overtakes
-every time. The expert therefore pays ``lane_change_cost`` (0.3 of the normalised reward) per
-lane change: it follows a car that is a little slower and overtakes one that is much slower,
-so both answers appear in the two-vehicle data, as a crowded road needs.
+every time. ``lane_change_cost`` (per lane change, in normalised reward) changes that: at 0.3
+(``--lane-change-cost 0.3``) the expert braked in 167 and changed lane in 33 of the first 3,660
+decisions (was 8 and 422), with no crash in 700 episodes. A world model trained on them (same
+command and steps as the shipped one) did brake, but too late for a ramp car
+merging at 17.5 m/s (an MDPVehicle cannot go below 20 m/s) and it no longer swerved: composed,
+it crashed in 30% of ``benchmarks.driving``'s 20 episodes at N = 2 (shipped model: 10%) and 85%
+at N = 4 (75%), so the shipped data keeps the default 0.
 
 Crashes: an episode where the expert crashed is kept on disk (``end = "crash"``) but, by
 default, left out of the training windows - the world model imitates the expert's safe
@@ -63,7 +67,7 @@ class ExpertDataConfig:
     horizon: int = 40
     budget: int = 75                   # tree-search simulated steps per decision
     gamma: float = 0.7
-    lane_change_cost: float = 0.3      # the expert follows a slower car rather than overtake (module doc)
+    lane_change_cost: float = 0.0      # > 0: the expert follows a slower car rather than overtake (module doc)
     seed: int = 0
 
     def __post_init__(self):
