@@ -1,7 +1,7 @@
 """The zero-shot coordination table: team reward with the held-out human proxy.
 
     python -m benchmarks.zsc_table [--episodes 5] [--layouts counter_circuit multi_strategy]
-                                   [--methods dizco_infer fcp ...] [--json PATH] [--seed 0]
+                                   [--methods dizco_infer fcp ...] [--json PATH [--merge]] [--seed 0]
 
 Rows are methods, columns layouts; each cell is the team reward of the method with the
 held-out ``human_proxy`` over 400-step episodes, mean ± std over ``--episodes`` episodes in
@@ -10,7 +10,8 @@ JSON), beside the paper's figure. A method whose checkpoints are not shipped on 
 listed as "not shipped" - never filled in. Seeds are fixed and printed. The default of 5
 episodes per seat keeps the main job near 25 minutes on 2 cores: a DiZCo cell re-plans every
 other step (about 30 s per 400-step episode on one core); ``--episodes 10`` gives the 20
-episodes per cell of the issue's target in about twice the time.
+episodes per cell of the issue's target in about twice the time. ``--merge`` fills a JSON table
+one method and layout at a time (same episodes and seed; cells of other runs are kept).
 
 The Multi-Strategy proxy: no human data exists for that layout, so its ``human_proxy`` is the
 Counter-Circuit human-test-split BC network applied to Multi-Strategy's featurized state (see
