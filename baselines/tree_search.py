@@ -35,9 +35,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from dizco_envs.highway.scenario import ACTIONS, IDLE, MergeScenario
+from dizco_envs.highway_merge_v0 import HighwayMergeParallelEnv, agent_index
 
 LANE_CHANGES = (ACTIONS.index("LANE_LEFT"), ACTIONS.index("LANE_RIGHT"))
-from dizco_envs.highway_merge_v0 import HighwayMergeParallelEnv, agent_index
 
 
 @dataclass(frozen=True)

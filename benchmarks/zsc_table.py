@@ -158,6 +158,10 @@ def _run_cells(jobs: list[tuple[str, str, str, int, int]], workers: int) -> list
     return results
 
 
+def _paper(method: Method, layout: str) -> float | None:
+    return PAPER.get(method.paper_key, (None, None))[LAYOUTS.index(layout)] if method.paper_key else None
+
+
 def _kept_rows(path: Path | None, episodes: int, seed: int, replaced: set[tuple[str, str]]) -> list[dict]:
     """Rows of ``path`` whose (method, layout) is not in ``replaced``; refuses a table made with other settings."""
     if path is None:
@@ -196,10 +200,9 @@ def main(argv: list[str] | None = None) -> int:
     # Read the kept rows only now, so rows another run merged in meanwhile are kept too.
     rows = _kept_rows(args.json, args.episodes, args.seed, replaced) if args.merge else []
     for (m, lay, partner), res in zip(jobs, results):
-        paper = PAPER.get(m.paper_key, (None, None))[LAYOUTS.index(lay)] if m.paper_key else None
-        rows.append({"method": m.name, "layout": lay, "partner": partner, "paper": paper if partner == "human_proxy"
-                     else None, **({"mean": None, "std": None, "episodes": 0, "shipped": False} if res is None
-                                   else {**res, "shipped": True})})
+        paper = _paper(m, lay) if partner == "human_proxy" else None
+        result = {"mean": None, "std": None, "episodes": 0, "shipped": False} if res is None else {**res, "shipped": True}
+        rows.append({"method": m.name, "layout": lay, "partner": partner, "paper": paper, **result})
     print(f"seeds: method {args.seed}/{args.seed + 2}, partner {args.seed + 1}/{args.seed + 3}; "
           f"{args.episodes} episodes of 400 steps per seat (both seats reported together)")
     layouts = [lay for lay in LAYOUTS if any(r["layout"] == lay for r in rows)]
@@ -216,7 +219,7 @@ def main(argv: list[str] | None = None) -> int:
     for m in [m for m in METHODS if m.name in listed]:
         parts = []
         for lay in layouts:
-            paper = PAPER.get(m.paper_key, (None, None))[LAYOUTS.index(lay)] if m.paper_key else None
+            paper = _paper(m, lay)
             parts += [cell(m.name, lay, "human_proxy"), "" if paper is None else f"{paper:.1f}",
                       cell(m.name, lay, "scripted_human_like")]
         print(f"| {m.name} | " + " | ".join(parts) + " |")
