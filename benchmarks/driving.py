@@ -9,6 +9,8 @@ access ramp (merge-v0's scene plus N - 2 highway cars). Methods:
 - ``dizco_composed``: the world model trained on two-vehicle scenes, composed over every other
   vehicle (eq. 5), with the inverse planner (``dizco_agent.driving.planner``);
 - ``dizco_nearest``: the same model conditioned on the nearest vehicle only (not composed);
+  with ``--safety-ttc T`` both world-model planners play only actions that keep a constant-velocity
+  time-to-collision of T seconds where one does (our addition; off by default);
 - ``tree_search``: the expert that made the training data (``baselines.tree_search``);
 - ``idm``: highway-env's own IDM/MOBIL driving vehicle_0 (an ``idm_agents`` env);
 - ``ppo``: SB3 PPO trained on N = 2 (``dizco_agent.driving.ppo``).
@@ -73,7 +75,7 @@ def make_driver(method: str, args: argparse.Namespace):
     from dizco_agent.driving.planner import DrivingPlannerConfig, WorldModelPlanner
     from dizco_agent.driving.train import load_world_model
     model, _ = load_world_model(args.world_model)
-    cfg = DrivingPlannerConfig(mode=method.split("_", 1)[1], samples=args.samples,
+    cfg = DrivingPlannerConfig(mode=method.split("_", 1)[1], samples=args.samples, safety_ttc=args.safety_ttc,
                                sampler=SamplerConfig(steps=args.sampler_steps), seed=args.seed)
     return WorldModelPlanner(model, cfg)
 
@@ -93,7 +95,8 @@ def driver_setup(method: str, args: argparse.Namespace) -> dict[str, Any]:
         "ppo": lambda: {"ppo": _digest(args.ppo)},
     }
     world_model = lambda: {"world_model": _digest(Path(args.world_model).with_suffix(".safetensors")),
-                           "samples": args.samples, "sampler_steps": args.sampler_steps}
+                           "samples": args.samples, "sampler_steps": args.sampler_steps,
+                           "safety_ttc": args.safety_ttc}
     return {**common, **per_method.get(method, world_model)()}
 
 
@@ -169,6 +172,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--ppo", default=str(DEFAULT_PPO), help="SB3 PPO .zip")
     p.add_argument("--samples", type=int, default=4, help="world-model trajectories per decision")
     p.add_argument("--sampler-steps", type=int, default=4)
+    p.add_argument("--safety-ttc", type=float, default=0.0,
+                   help="world-model planners: the inverse planner's time-to-collision filter in seconds "
+                        "(0: off, the paper's planner; see dizco_agent.driving.planner)")
     p.add_argument("--json", default=None, help="results file (rows kept on rerun: resumable)")
     p.add_argument("--png", default=None, help="Fig. 6-style plot")
     p.add_argument("--no-progress", action="store_true")

@@ -13,6 +13,14 @@ Each decision (paper section 4.1):
    (``scenario.simulate_alone`` - an MDPVehicle ignores other cars, so this is its exact motion
    short of a collision) and the action whose outcome is closest to the prediction in
    (x, y, vx, vy), each divided by ``match_scale``, is played. Ties go to the lower action id.
+   With ``safety_ttc > 0`` (our addition, not the paper's: off by default) the match is taken
+   only over the actions whose 1 s outcome keeps a time-to-collision of at least ``safety_ttc``
+   seconds to every other vehicle in the ego's lane at that moment, the others extrapolated at
+   constant velocity (``safe_actions``); when none does, over those with the largest time (then
+   the largest gap). A one-step check against a myopic model of the others: it catches closing on
+   a slower car, not every conflict of two lane changes, and at 20 m/s (the slowest target speed of
+   a meta-action) the ego cannot brake further. The value used in results was picked on driving
+   seeds 20000.. (``benchmarks.driving`` evaluates on 10000..).
 
 Decisions are deterministic for a given ``seed``: the noise generator is reseeded by ``reset()``.
 """
@@ -30,6 +38,9 @@ from dizco_envs.highway_merge_v0 import HighwayMergeParallelEnv, agent_index
 from .world_model import DrivingWorldModel
 
 MODES = ("composed", "nearest")
+DECISION_S = 1.0                   # one meta-action lasts 1 s (policy frequency 1 Hz)
+LANE_HALF_WIDTH = 2.0              # m: StraightLane.DEFAULT_WIDTH / 2; closer in y = the same lane
+VEHICLE_LENGTH = 5.0               # m: Vehicle.LENGTH, bumper-to-bumper gap = centre distance - length
 
 
 @dataclass(frozen=True)
@@ -39,6 +50,7 @@ class DrivingPlannerConfig:
     guidance: float = 1.0              # w per vehicle condition (eq. 5: 1)
     max_distance: float = PERCEPTION_DISTANCE   # vehicles farther away (m) are not conditioned on
     match_scale: tuple[float, float, float, float] = (1.0, 0.5, 1.0, 0.5)   # x, y (m), vx, vy (m/s)
+    safety_ttc: float = 0.0            # s; 0 = the paper's inverse planner, no safety filter
     sampler: SamplerConfig = field(default_factory=SamplerConfig)
     seed: int = 0
 
@@ -47,6 +59,8 @@ class DrivingPlannerConfig:
             raise ValueError(f"unknown planner mode {self.mode!r}; use one of {', '.join(MODES)}")
         if self.samples < 1:
             raise ValueError(f"samples must be >= 1, got {self.samples}")
+        if self.safety_ttc < 0:
+            raise ValueError(f"safety_ttc must be >= 0 seconds, got {self.safety_ttc}")
         if len(self.match_scale) != 4 or min(self.match_scale) <= 0:
             raise ValueError(f"match_scale needs 4 positive scales (x, y, vx, vy), got {self.match_scale}")
 
@@ -62,12 +76,60 @@ def select_conditions(state: np.ndarray, ego: int, mode: str, max_distance: floa
     return state[order].reshape(len(order), state.shape[1])
 
 
-def inverse_plan(vehicle, target: np.ndarray, actions: list[int], match_scale=(1.0, 0.5, 1.0, 0.5)) -> int:
-    """The meta-action among ``actions`` whose 1 s outcome is closest to ``target`` (7 raw features)."""
+def time_to_collision(ego: np.ndarray, others: np.ndarray, same_lane: np.ndarray) -> tuple[float, float]:
+    """(time to collision s, smallest bumper gap m) of the ego (7 raw features) with the vehicles of
+    ``others`` (K, 7) marked ``same_lane`` (K,), ahead or behind, at their current velocities.
+    The time is inf when none closes and 0 when one already overlaps (the gap is then <= 0, the
+    deeper the overlap the smaller: a tie-break between actions that are all unsafe)."""
+    ttc, min_gap = np.inf, np.inf
+    for o, lane in zip(others, same_lane):
+        if o[0] < 0.5 or not lane:
+            continue
+        dx = o[1] - ego[1]
+        gap = abs(dx) - VEHICLE_LENGTH
+        min_gap = min(min_gap, gap)
+        closing = (ego[3] - o[3]) if dx > 0 else (o[3] - ego[3])
+        if gap <= 0:
+            ttc = 0.0
+        elif closing > 1e-6:
+            ttc = min(ttc, gap / closing)
+    return ttc, min_gap
+
+
+def safe_actions(ego: np.ndarray, outcomes: dict[int, np.ndarray], others: np.ndarray, min_ttc: float) -> list[int]:
+    """The actions whose 1 s outcome keeps a time-to-collision >= ``min_ttc`` with ``others`` (K, 7)
+    extrapolated 1 s at constant velocity; if none does, the ones with the largest (then the
+    largest bumper gap).
+
+    Another vehicle changing lanes is taken to occupy both lanes, its lateral position now and 1 s
+    later: highway-env's drivers abort a lane change when it conflicts, so the lane a car is leaving
+    is not yet free. The ego is where its outcome puts it."""
+    now = np.asarray(others, np.float64).reshape(-1, 7)
+    later = now.copy()
+    later[:, 1:3] += later[:, 3:5] * DECISION_S
+    ttc = {}
+    for a, out in outcomes.items():
+        same_lane = (np.abs(out[2] - np.stack([now[:, 2], later[:, 2]])) < LANE_HALF_WIDTH).any(axis=0)
+        ttc[a] = time_to_collision(out, later, same_lane)
+    ok = [a for a, (t, _) in ttc.items() if t >= min_ttc]
+    if ok:
+        return sorted(ok)
+    top = max(ttc.values())
+    return sorted(a for a, t in ttc.items() if t == top)
+
+
+def inverse_plan(vehicle, target: np.ndarray, actions: list[int], match_scale=(1.0, 0.5, 1.0, 0.5),
+                 ego: np.ndarray | None = None, others: np.ndarray | None = None, safety_ttc: float = 0.0) -> int:
+    """The meta-action among ``actions`` whose 1 s outcome is closest to ``target`` (7 raw features);
+    with ``safety_ttc > 0`` only among ``safe_actions`` of the vehicle (``ego``: its 7 raw features
+    now) with respect to ``others`` (K, 7)."""
     scale = np.asarray(match_scale, np.float64)
+    outcomes = {a: simulate_alone(vehicle, [a])[0] for a in sorted(actions)}
+    if safety_ttc > 0 and ego is not None and others is not None and len(others):
+        actions = safe_actions(ego, outcomes, others, safety_ttc)
     best, best_d = actions[0], np.inf
     for a in sorted(actions):
-        outcome = simulate_alone(vehicle, [a])[0]
+        outcome = outcomes[a]
         d = float((((outcome[1:5] - target[1:5]) / scale) ** 2).sum())
         if d < best_d - 1e-12:
             best, best_d = a, d
@@ -98,7 +160,10 @@ class WorldModelPlanner:
 
     def act(self, env: HighwayMergeParallelEnv, agent: str) -> int:
         i = agent_index(agent)
-        traj = self.predict(env.state(), i)
+        state = env.state()
+        traj = self.predict(state, i)
         self.last_prediction = traj
+        others = np.delete(state, i, axis=0)
         target = traj[:, 0].mean(axis=0)
-        return inverse_plan(env.scenario.fleet[i], target, env.scenario.available_actions(i), self.cfg.match_scale)
+        return inverse_plan(env.scenario.fleet[i], target, env.scenario.available_actions(i), self.cfg.match_scale,
+                            ego=state[i], others=others, safety_ttc=self.cfg.safety_ttc)

@@ -10,8 +10,8 @@ import torch
 from baselines.tree_search import OptimisticPlanner, TreeSearchConfig, TreeSearchExpert
 from dizco_agent.config import SamplerConfig
 from dizco_agent.driving import dataset as ds
-from dizco_agent.driving.planner import (DrivingPlannerConfig, WorldModelPlanner, inverse_plan,
-                                         select_conditions)
+from dizco_agent.driving.planner import (DrivingPlannerConfig, WorldModelPlanner, inverse_plan, safe_actions,
+                                         select_conditions, time_to_collision)
 from dizco_agent.driving.train import KIND, export_world_model, load_world_model
 from dizco_agent.driving.world_model import DrivingWorldModel, DrivingWorldModelConfig
 from dizco_agent.models.diffusion import guided
@@ -226,6 +226,52 @@ def test_inverse_planner_recovers_simulated_actions():
     np.testing.assert_array_equal(env.state()[0], before)
     env.step({"vehicle_0": 3})
     np.testing.assert_allclose(env.state()[0], outcome, atol=1e-4)
+
+
+def _car(x, y, vx, vy=0.0):
+    return np.array([1.0, x, y, vx, vy, 1.0, 0.0])
+
+
+def test_time_to_collision_ahead_behind_and_overlap():
+    ego = _car(100, 4, 30)
+    # 20 m ahead (15 m bumper gap) closing at 10 m/s; a faster car 30 m behind closing at 5 m/s;
+    # a car in the other lane and an absent slot never count.
+    others = np.stack([_car(120, 4, 20), _car(70, 4, 35), _car(101, 0, 10), np.zeros(7)])
+    same = np.abs(others[:, 2] - ego[2]) < 2.0
+    ttc, gap = time_to_collision(ego, others, same)
+    assert ttc == pytest.approx(1.5) and gap == pytest.approx(15.0)
+    assert time_to_collision(ego, others[2:3], np.array([False])) == (np.inf, np.inf)
+    ttc, gap = time_to_collision(ego, np.stack([_car(103, 4, 30)]), np.array([True]))
+    assert ttc == 0.0 and gap == pytest.approx(-2.0)
+
+
+def test_safe_actions_filter_and_fallback():
+    ego = _car(100, 4, 30)
+    outcomes = {1: _car(130, 4, 30), 0: _car(130, 0.6, 30), 4: _car(127.5, 4, 25)}
+    slow_ahead = _car(135, 4, 20)                       # at 155 in 1 s: IDLE leaves 20 m closing at 10 m/s
+    assert safe_actions(ego, outcomes, slow_ahead[None], 1.5) == [0, 1, 4]
+    assert safe_actions(ego, outcomes, slow_ahead[None], 3.0) == [0, 4]
+    # a car moving into the left lane blocks it now and 1 s later; nothing is safe at 10 s, so the
+    # fallback is the largest time to collision (braking).
+    merging = _car(132, 2.5, 20, vy=-2.0)
+    assert safe_actions(ego, outcomes, np.stack([slow_ahead, merging]), 3.0) == [4]
+    assert safe_actions(ego, outcomes, np.stack([slow_ahead, merging]), 10.0) == [4]
+
+
+def test_safety_filter_overrides_the_target_only_when_unsafe():
+    env = highway_merge_v0.parallel_env(n_vehicles=2, idm_vehicles="others")
+    env.reset(seed=0)
+    v = env.scenario.fleet[0]
+    ego = env.state()[0]
+    actions = env.scenario.available_actions(0)
+    faster = simulate_alone(v, [3])[0] if 3 in actions else simulate_alone(v, [1])[0]
+    wall = _car(ego[1] + 25.0, ego[2], 0.0)             # a stopped car 25 m ahead in the ego's lane
+    unsafe_pick = inverse_plan(v, faster, actions)
+    safe_pick = inverse_plan(v, faster, actions, ego=ego, others=wall[None], safety_ttc=2.0)
+    assert safe_pick != unsafe_pick
+    assert inverse_plan(v, faster, actions, ego=ego, others=np.zeros((1, 7)), safety_ttc=2.0) == unsafe_pick
+    with pytest.raises(ValueError, match="safety_ttc"):
+        DrivingPlannerConfig(safety_ttc=-1.0)
 
 
 @pytest.mark.parametrize("mode", ["composed", "nearest"])
