@@ -111,7 +111,12 @@ class PlannerConfig:
     # (2 per seat). 2 keeps a plan every other step within the real-time budget.
     plan_steps: int = 2
     reward_to_go: float = 150.0
-    reward_shaping: float = 0.0        # RewardConfig.shaping_weight of R (0: R is the team reward)
+    # RewardConfig.shaping_weight of R (0: R is the team reward). With 0 no imagined future of the
+    # shipped world model delivered within H = 32 (100 of 100 plans vs bc_train returned 0), so the
+    # argmax always fell on candidate 0 and I, J changed nothing (search-budget ablation). Potting
+    # and soup pick-ups give the search a signal. Picked with the training partner bc_train only
+    # (4 episodes per seat): counter circuit 52.5 at 0, 67.5 at 1; multi-strategy 32.5 and 30.0.
+    reward_shaping: float = 1.0
     # Inverse dynamics keeps the plan's own action while its successor is within this many cells
     # of the best match (0 = the paper's pure argmin). Picked with the training partner bc_train
     # (4 episodes per seat; margin 0: 2.5, 3: 7.5, always the plan: 10) - the world model blurs moves.

@@ -21,8 +21,9 @@ planes by a 0.5 threshold, counts by rounding (clamped to 0..3).
 Optional shaping (``RewardConfig.shaping_weight``, default 0, so R is the plain team reward):
 ``weight * (potting * ingredients added to pots + soup_pickup * soups taken out of pots)``,
 read per pot cell from the count planes. It is approximate by design (a soup picked up and an
-ingredient potted into the same pot in one step count as nothing) and is meant only to break
-ties between plans that deliver nothing within the horizon.
+ingredient potted into the same pot in one step count as nothing) and is meant to break ties
+between plans that deliver nothing within the horizon - with the shipped world model that is
+nearly every plan, so the planner turns it on (``PlannerConfig.reward_shaping``, 1 by default).
 
 Shapes: frames are dynamic planes (..., 20, W, H) in DYNAMIC_CHANNELS order (what the world
 model generates); ``trajectory_return`` takes s0 as (B, W, H, 26) full or (B, 20, W, H) dynamic

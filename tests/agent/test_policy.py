@@ -63,9 +63,10 @@ def test_bad_inputs():
 
 
 def test_reward_shaping_knob_reaches_the_planner_reward():
-    plain, shaped = _tiny_agent(), _tiny_agent(reward_shaping=0.5)
+    plain, shaped = _tiny_agent(reward_shaping=0.0), _tiny_agent(reward_shaping=0.5)
     assert plain.reward.cfg.shaping_weight == 0.0      # the paper's R: deliveries only
     assert shaped.reward.cfg.shaping_weight == 0.5
+    assert _tiny_agent().reward.cfg.shaping_weight == PlannerConfig().reward_shaping
     env = overcooked_v0.parallel_env(horizon=5)
     obs, _ = env.reset(seed=0)
     frames = np.stack([obs["player_0"]] * 2)
