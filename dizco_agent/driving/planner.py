@@ -96,7 +96,7 @@ def time_to_collision(ego: np.ndarray, others: np.ndarray, same_lane: np.ndarray
     return ttc, min_gap
 
 
-def safe_actions(ego: np.ndarray, outcomes: dict[int, np.ndarray], others: np.ndarray, min_ttc: float) -> list[int]:
+def safe_actions(outcomes: dict[int, np.ndarray], others: np.ndarray, min_ttc: float) -> list[int]:
     """The actions whose 1 s outcome keeps a time-to-collision >= ``min_ttc`` with ``others`` (K, 7)
     extrapolated 1 s at constant velocity; if none does, the ones with the largest (then the
     largest bumper gap).
@@ -119,14 +119,13 @@ def safe_actions(ego: np.ndarray, outcomes: dict[int, np.ndarray], others: np.nd
 
 
 def inverse_plan(vehicle, target: np.ndarray, actions: list[int], match_scale=(1.0, 0.5, 1.0, 0.5),
-                 ego: np.ndarray | None = None, others: np.ndarray | None = None, safety_ttc: float = 0.0) -> int:
+                 others: np.ndarray | None = None, safety_ttc: float = 0.0) -> int:
     """The meta-action among ``actions`` whose 1 s outcome is closest to ``target`` (7 raw features);
-    with ``safety_ttc > 0`` only among ``safe_actions`` of the vehicle (``ego``: its 7 raw features
-    now) with respect to ``others`` (K, 7)."""
+    with ``safety_ttc > 0`` only among ``safe_actions`` with respect to ``others`` (K, 7)."""
     scale = np.asarray(match_scale, np.float64)
     outcomes = {a: simulate_alone(vehicle, [a])[0] for a in sorted(actions)}
-    if safety_ttc > 0 and ego is not None and others is not None and len(others):
-        actions = safe_actions(ego, outcomes, others, safety_ttc)
+    if safety_ttc > 0 and others is not None and len(others):
+        actions = safe_actions(outcomes, others, safety_ttc)
     best, best_d = actions[0], np.inf
     for a in sorted(actions):
         outcome = outcomes[a]
@@ -166,4 +165,4 @@ class WorldModelPlanner:
         others = np.delete(state, i, axis=0)
         target = traj[:, 0].mean(axis=0)
         return inverse_plan(env.scenario.fleet[i], target, env.scenario.available_actions(i), self.cfg.match_scale,
-                            ego=state[i], others=others, safety_ttc=self.cfg.safety_ttc)
+                            others=others, safety_ttc=self.cfg.safety_ttc)

@@ -246,16 +246,15 @@ def test_time_to_collision_ahead_behind_and_overlap():
 
 
 def test_safe_actions_filter_and_fallback():
-    ego = _car(100, 4, 30)
     outcomes = {1: _car(130, 4, 30), 0: _car(130, 0.6, 30), 4: _car(127.5, 4, 25)}
     slow_ahead = _car(135, 4, 20)                       # at 155 in 1 s: IDLE leaves 20 m closing at 10 m/s
-    assert safe_actions(ego, outcomes, slow_ahead[None], 1.5) == [0, 1, 4]
-    assert safe_actions(ego, outcomes, slow_ahead[None], 3.0) == [0, 4]
+    assert safe_actions(outcomes, slow_ahead[None], 1.5) == [0, 1, 4]
+    assert safe_actions(outcomes, slow_ahead[None], 3.0) == [0, 4]
     # a car moving into the left lane blocks it now and 1 s later; nothing is safe at 10 s, so the
     # fallback is the largest time to collision (braking).
     merging = _car(132, 2.5, 20, vy=-2.0)
-    assert safe_actions(ego, outcomes, np.stack([slow_ahead, merging]), 3.0) == [4]
-    assert safe_actions(ego, outcomes, np.stack([slow_ahead, merging]), 10.0) == [4]
+    assert safe_actions(outcomes, np.stack([slow_ahead, merging]), 3.0) == [4]
+    assert safe_actions(outcomes, np.stack([slow_ahead, merging]), 10.0) == [4]
 
 
 def test_safety_filter_overrides_the_target_only_when_unsafe():
@@ -267,9 +266,9 @@ def test_safety_filter_overrides_the_target_only_when_unsafe():
     faster = simulate_alone(v, [3])[0] if 3 in actions else simulate_alone(v, [1])[0]
     wall = _car(ego[1] + 25.0, ego[2], 0.0)             # a stopped car 25 m ahead in the ego's lane
     unsafe_pick = inverse_plan(v, faster, actions)
-    safe_pick = inverse_plan(v, faster, actions, ego=ego, others=wall[None], safety_ttc=2.0)
+    safe_pick = inverse_plan(v, faster, actions, others=wall[None], safety_ttc=2.0)
     assert safe_pick != unsafe_pick
-    assert inverse_plan(v, faster, actions, ego=ego, others=np.zeros((1, 7)), safety_ttc=2.0) == unsafe_pick
+    assert inverse_plan(v, faster, actions, others=np.zeros((1, 7)), safety_ttc=2.0) == unsafe_pick
     with pytest.raises(ValueError, match="safety_ttc"):
         DrivingPlannerConfig(safety_ttc=-1.0)
 
