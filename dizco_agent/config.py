@@ -137,6 +137,12 @@ class RuntimeConfig:
     replan_threshold: int = 4          # re-plan when fewer actions than this remain
     synchronous: bool = False          # True: plan in the caller's thread (offline evaluation)
     fallback_action: int = 4           # STAY when the queue is empty
+    # Actions grounded per plan when asynchronous (PlannerConfig.plan_steps when synchronous). A
+    # plan arrives one or two ticks after it was started and those steps are dropped, so with
+    # plan_steps = 2 nearly nothing was left to play (real-time ablation: 99.9% of ticks were
+    # underruns, team reward 0). It must exceed the planner latency in ticks plus replan_threshold;
+    # the paper's H_plan = 8.
+    async_plan_steps: int = 8
 
 
 def planner_and_runtime(overrides: dict[str, Any], extra: tuple[str, ...] = (),

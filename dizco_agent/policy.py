@@ -201,8 +201,10 @@ class DizcoPolicy(PolicyBase):
         state, history, t = context
         cfg = self.planner_cfg
         self._plans += 1
+        steps = cfg.plan_steps if self.runtime.config.synchronous else \
+            min(cfg.horizon, max(cfg.plan_steps, self.runtime.config.async_plan_steps))
         result = search(state, 0, history, self.proposer, self.imaginer, self.reward, self.inverse,
-                        cfg.num_candidates, cfg.sims_per_candidate, cfg.plan_steps,
+                        cfg.num_candidates, cfg.sims_per_candidate, steps,
                         cfg.reward_to_go, self._partner_condition(), seed=cfg.seed * 100_003 + self._plans)
         self.last_search = result
         return result.actions

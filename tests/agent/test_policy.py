@@ -109,3 +109,20 @@ def test_partner_inference_is_scored_in_the_planner_not_in_act():
         obs, *_ = env.step({"player_0": 4, "player_1": 4})
     # 5 transitions seen; plans at steps 0 and 4 (4 actions per plan) scored the 4 queued by then.
     assert len(agent.partner_inference.calls) == 4 and len(agent._transitions) == 1
+
+
+def test_async_plans_ground_async_plan_steps_actions():
+    torch.manual_seed(0)
+    world = WorldModel(WorldModelConfig(layout="counter_circuit", num_partners=4, hidden_channels=16, blocks=2,
+                                        cond_dim=32)).eval()
+    proposer = ActionProposer(ProposerConfig(layout="counter_circuit", base_channels=16, channel_mults=(1, 2))).eval()
+    cfg = PlannerConfig(num_candidates=2, sims_per_candidate=1, plan_steps=2, partner_mode="unconditional")
+    env = overcooked_v0.parallel_env(horizon=5)
+    obs, _ = env.reset(seed=0)
+    for synchronous, want in ((True, 2), (False, 6)):
+        agent = DizcoPolicy("counter_circuit", world, proposer, cfg,
+                            RuntimeConfig(synchronous=synchronous, async_plan_steps=6))
+        agent.act(obs["player_0"])
+        agent.runtime.wait(timeout=60)
+        assert len(agent.last_search.actions) == want
+        agent.close()
