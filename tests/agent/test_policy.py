@@ -13,14 +13,14 @@ from dizco_agent.policy import DizcoPolicy
 from dizco_envs import overcooked_v0
 
 
-def _tiny_agent(layout="counter_circuit", **planner):
+def _tiny_agent(layout="counter_circuit", runtime=RuntimeConfig(synchronous=True), **planner):
     torch.manual_seed(0)
     world = WorldModel(WorldModelConfig(layout=layout, num_partners=4, hidden_channels=16, blocks=2,
                                         cond_dim=32)).eval()
     proposer = ActionProposer(ProposerConfig(layout=layout, base_channels=16, channel_mults=(1, 2))).eval()
     cfg = PlannerConfig(**{"num_candidates": 2, "sims_per_candidate": 2, "plan_steps": 4,
                            "partner_mode": "unconditional", **planner})
-    return DizcoPolicy(layout, world, proposer, cfg, RuntimeConfig(synchronous=True))
+    return DizcoPolicy(layout, world, proposer, cfg, runtime)
 
 
 @pytest.mark.parametrize("layout", ["counter_circuit", "multi_strategy"])
@@ -112,16 +112,11 @@ def test_partner_inference_is_scored_in_the_planner_not_in_act():
 
 
 def test_async_plans_ground_async_plan_steps_actions():
-    torch.manual_seed(0)
-    world = WorldModel(WorldModelConfig(layout="counter_circuit", num_partners=4, hidden_channels=16, blocks=2,
-                                        cond_dim=32)).eval()
-    proposer = ActionProposer(ProposerConfig(layout="counter_circuit", base_channels=16, channel_mults=(1, 2))).eval()
-    cfg = PlannerConfig(num_candidates=2, sims_per_candidate=1, plan_steps=2, partner_mode="unconditional")
     env = overcooked_v0.parallel_env(horizon=5)
     obs, _ = env.reset(seed=0)
     for synchronous, want in ((True, 2), (False, 6)):
-        agent = DizcoPolicy("counter_circuit", world, proposer, cfg,
-                            RuntimeConfig(synchronous=synchronous, async_plan_steps=6))
+        agent = _tiny_agent(runtime=RuntimeConfig(synchronous=synchronous, async_plan_steps=6),
+                            sims_per_candidate=1, plan_steps=2)
         agent.act(obs["player_0"])
         agent.runtime.wait(timeout=60)
         assert len(agent.last_search.actions) == want
