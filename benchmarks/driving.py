@@ -40,7 +40,7 @@ import numpy as np
 from dizco_agent.driving.dataset import ExpertDataConfig
 from dizco_agent.train import _write_json
 from dizco_envs import highway_merge_v0
-from dizco_envs.highway.scenario import IDLE
+from dizco_envs.highway.scenario import IDLE, TARGET_SPEEDS
 
 METHODS = ("dizco_composed", "dizco_nearest", "tree_search", "idm", "ppo")
 EGO = "vehicle_0"
@@ -89,6 +89,8 @@ def driver_setup(method: str, args: argparse.Namespace) -> dict[str, Any]:
     """Everything that decides a row besides N and the episode count: a rerun keeps a row only
     when its setup is unchanged, so a retrained model or a new knob never reuses stale rows."""
     common = {"seed": args.seed, "horizon": args.horizon}
+    if tuple(args.target_speeds) != TARGET_SPEEDS:           # rows made before the knob keep matching
+        common["target_speeds"] = list(args.target_speeds)
     per_method = {
         "tree_search": lambda: {"budget": args.budget, "gamma": args.gamma, "lane_change_cost": args.lane_change_cost},
         "idm": lambda: {},
@@ -100,10 +102,12 @@ def driver_setup(method: str, args: argparse.Namespace) -> dict[str, Any]:
     return {**common, **per_method.get(method, world_model)()}
 
 
-def run_episode(driver, n_vehicles: int, seed: int, horizon: int = 40) -> dict[str, float]:
+def run_episode(driver, n_vehicles: int, seed: int, horizon: int = 40,
+                target_speeds: tuple[float, ...] = TARGET_SPEEDS) -> dict[str, float]:
     """One episode of ``driver`` at the wheel of vehicle_0; its metrics."""
     env = highway_merge_v0.parallel_env(n_vehicles=n_vehicles, idm_vehicles="others", ramp_vehicle=True,
-                                        horizon=horizon, **getattr(driver, "env_kwargs", {}))
+                                        horizon=horizon, target_speeds=target_speeds,
+                                        **getattr(driver, "env_kwargs", {}))
     env.reset(seed=seed)
     driver.reset()
     ret, speeds, info = 0.0, [], {}
@@ -175,6 +179,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--safety-ttc", type=float, default=0.0,
                    help="world-model planners: the inverse planner's time-to-collision filter in seconds "
                         "(0: off, the paper's planner; see dizco_agent.driving.planner)")
+    p.add_argument("--target-speeds", type=float, nargs="+", default=list(TARGET_SPEEDS), metavar="V",
+                   help="m/s grid of vehicle_0's FASTER / SLOWER (merge-v0: 20 25 30)")
     p.add_argument("--json", default=None, help="results file (rows kept on rerun: resumable)")
     p.add_argument("--png", default=None, help="Fig. 6-style plot")
     p.add_argument("--no-progress", action="store_true")
@@ -182,7 +188,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         ns = _n_list(a.n_vehicles)
         for n in ns:
-            highway_merge_v0.parallel_env(n_vehicles=n, idm_vehicles="others")     # validates N
+            highway_merge_v0.parallel_env(n_vehicles=n, idm_vehicles="others",
+                                          target_speeds=tuple(a.target_speeds))     # validates N and the grid
         if a.episodes < 1:
             raise ValueError("--episodes must be >= 1")
         drivers = {m: make_driver(m, a) for m in a.methods}
@@ -201,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     for method, n in todo:
         eps = []
         for e in range(a.episodes):
-            eps.append(run_episode(drivers[method], n, a.seed + e, a.horizon))
+            eps.append(run_episode(drivers[method], n, a.seed + e, a.horizon, tuple(a.target_speeds)))
             bar.update(1)
         rows.append({**summarise(method, n, eps), "setup": setups[method]})
         bar.set_postfix(method=method, n=n, reward=f"{rows[-1]['reward']:.2f}")

@@ -148,6 +148,7 @@ def parallel_env(n_vehicles: int = 2, idm_vehicles: tuple[int, ...] | str = "non
                  idm_agents: tuple[int, ...] | str = "none", ramp_vehicle: float | bool = True,
                  horizon: int = 40, observed_vehicles: int = 5, randomize_ego: bool = False,
                  traffic_speed: tuple[float, float] = MergeConfig.traffic_speed,
+                 target_speeds: tuple[float, ...] = MergeConfig.target_speeds,
                  render_mode: str | None = None) -> HighwayMergeParallelEnv:
     """The merge road with ``n_vehicles`` vehicles; bad values raise ``ValueError`` naming the problem.
 
@@ -156,10 +157,11 @@ def parallel_env(n_vehicles: int = 2, idm_vehicles: tuple[int, ...] | str = "non
     highway-env's driver). ``ramp_vehicle``: probability (or bool) that vehicle 1 starts on the ramp.
     ``randomize_ego``: vehicle 0 starts on a random lane and speed instead of merge-v0's spot.
     ``traffic_speed``: (low, high) m/s of the highway cars' start and cruise speed.
+    ``target_speeds``: the speed grid of FASTER / SLOWER for agent-driven cars (merge-v0: 20, 25, 30).
     """
     cfg = MergeConfig(n_vehicles=n_vehicles, idm_vehicles=idm_vehicles, idm_agents=idm_agents,
                       ramp_vehicle=ramp_vehicle, horizon=horizon, observed_vehicles=observed_vehicles,
-                      randomize_ego=randomize_ego, traffic_speed=traffic_speed)
+                      randomize_ego=randomize_ego, traffic_speed=traffic_speed, target_speeds=target_speeds)
     return HighwayMergeParallelEnv(cfg, render_mode=render_mode)
 
 
@@ -198,9 +200,10 @@ class SingleAgentMergeEnv(gym.Env):
 def single_agent_env(n_vehicles: int = 2, ramp_vehicle: float | bool = True, horizon: int = 40,
                      observed_vehicles: int = 5, randomize_ego: bool = False,
                      traffic_speed: tuple[float, float] = MergeConfig.traffic_speed,
+                     target_speeds: tuple[float, ...] = MergeConfig.target_speeds,
                      render_mode: str | None = None) -> SingleAgentMergeEnv:
     """vehicle_0 as a gymnasium env among N - 1 IDM/MOBIL drivers (the setting SB3 PPO trains in)."""
     return SingleAgentMergeEnv(parallel_env(n_vehicles, idm_vehicles="others", ramp_vehicle=ramp_vehicle,
                                             horizon=horizon, observed_vehicles=observed_vehicles,
                                             randomize_ego=randomize_ego, traffic_speed=traffic_speed,
-                                            render_mode=render_mode))
+                                            target_speeds=target_speeds, render_mode=render_mode))

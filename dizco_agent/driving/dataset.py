@@ -51,7 +51,7 @@ from baselines.tree_search import TreeSearchConfig, TreeSearchExpert
 from dizco_agent.train import _write_json
 from dizco_envs.atomic_file import atomic_write
 from dizco_envs import highway_merge_v0
-from dizco_envs.highway.scenario import MergeConfig
+from dizco_envs.highway.scenario import TARGET_SPEEDS, MergeConfig
 
 EGO = "vehicle_0"
 MANIFEST = "manifest.json"
@@ -68,6 +68,7 @@ class ExpertDataConfig:
     budget: int = 75                   # tree-search simulated steps per decision
     gamma: float = 0.7
     lane_change_cost: float = 0.0      # > 0: the expert follows a slower car rather than overtake (module doc)
+    target_speeds: tuple[float, ...] = TARGET_SPEEDS   # the ego's FASTER / SLOWER grid (merge-v0: 20, 25, 30)
     seed: int = 0
 
     def __post_init__(self):
@@ -76,6 +77,7 @@ class ExpertDataConfig:
         if self.n_vehicles < 2:
             raise ValueError(f"expert episodes need n_vehicles >= 2 (an ego and a neighbour), got {self.n_vehicles}")
         self.expert_config()                                            # validates budget, gamma, cost
+        MergeConfig(target_speeds=self.target_speeds)                   # validates the speed grid
 
     def expert_config(self) -> TreeSearchConfig:
         return TreeSearchConfig(budget=self.budget, gamma=self.gamma, lane_change_cost=self.lane_change_cost)
@@ -85,7 +87,8 @@ def play_episode(cfg: ExpertDataConfig, index: int, expert: TreeSearchExpert | N
     """One expert episode: ``states`` (T+1, N, 7), ``actions`` (T,), ``rewards`` (T,), ``end``, ``seed``."""
     env = highway_merge_v0.parallel_env(n_vehicles=cfg.n_vehicles, idm_vehicles="others",
                                         ramp_vehicle=cfg.ramp_vehicle, horizon=cfg.horizon,
-                                        randomize_ego=cfg.randomize_ego, traffic_speed=cfg.traffic_speed)
+                                        randomize_ego=cfg.randomize_ego, traffic_speed=cfg.traffic_speed,
+                                        target_speeds=cfg.target_speeds)
     expert = expert or TreeSearchExpert(cfg.expert_config())
     expert.reset()
     seed = cfg.seed + index
@@ -123,6 +126,7 @@ def collect(out_dir: str | Path, cfg: ExpertDataConfig = ExpertDataConfig(), pro
         old = {k: v for k, v in have.get("config", {}).items() if k != "episodes"}
         old.setdefault("traffic_speed", list(MergeConfig.traffic_speed))   # data made before the fields existed
         old.setdefault("lane_change_cost", 0.0)
+        old.setdefault("target_speeds", list(TARGET_SPEEDS))
         if old != want:
             raise ValueError(f"{out} holds expert data made with {old}, not {want}; use another folder")
     _write_json(manifest, {"config": asdict(cfg), "format": "one npz per episode (see dizco_agent.driving.dataset)"})
@@ -221,13 +225,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--budget", type=int, default=d.budget)
     p.add_argument("--gamma", type=float, default=d.gamma)
     p.add_argument("--lane-change-cost", type=float, default=d.lane_change_cost)
+    p.add_argument("--target-speeds", type=float, nargs="+", default=list(d.target_speeds), metavar="V",
+                   help="m/s grid of the expert's FASTER / SLOWER (merge-v0: 20 25 30)")
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
     try:
         cfg = ExpertDataConfig(episodes=a.episodes, n_vehicles=a.n_vehicles, ramp_vehicle=a.ramp_vehicle,
                                randomize_ego=not a.fixed_ego, traffic_speed=tuple(a.traffic_speed), horizon=a.horizon, budget=a.budget,
-                               gamma=a.gamma, lane_change_cost=a.lane_change_cost, seed=a.seed)
+                               gamma=a.gamma, lane_change_cost=a.lane_change_cost,
+                               target_speeds=tuple(a.target_speeds), seed=a.seed)
         out = collect(a.out, cfg, progress=not a.no_progress)
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)

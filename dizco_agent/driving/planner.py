@@ -41,6 +41,10 @@ MODES = ("composed", "nearest")
 DECISION_S = 1.0                   # one meta-action lasts 1 s (policy frequency 1 Hz)
 LANE_HALF_WIDTH = 2.0              # m: StraightLane.DEFAULT_WIDTH / 2; closer in y = the same lane
 VEHICLE_LENGTH = 5.0               # m: Vehicle.LENGTH, bumper-to-bumper gap = centre distance - length
+VEHICLE_WIDTH = 2.0                # m: Vehicle.WIDTH; closer than this laterally = side by side
+RAMP_Y = 6.0                       # m: y beyond the right lane (centre 4) = on the access ramp, which
+RIGHT_LANE_Y = 4.0                 #    ends in the right lane: a car there is about to be in it
+SWEEP_MARGIN = (1.0, 0.5)          # m (along, across): slack of the swept check for the others' own moves
 
 
 @dataclass(frozen=True)
@@ -96,21 +100,51 @@ def time_to_collision(ego: np.ndarray, others: np.ndarray, same_lane: np.ndarray
     return ttc, min_gap
 
 
+def swept_overlap(path: np.ndarray, others: np.ndarray, margin: tuple[float, float] = SWEEP_MARGIN) -> float:
+    """The smallest bumper gap (m, negative = overlap) along the ego's 1 s ``path`` (F, 7), one row
+    per simulation frame, to every vehicle of ``others`` (K, 7) extrapolated at constant velocity,
+    counting only the frames where the two are side by side laterally (closer than a car width
+    plus ``margin[1]``); inf when they never are. Catches a lane change cut across a car in the
+    target lane, which a check of the end point alone misses (the ego is past it by then)."""
+    now = np.asarray(others, np.float64).reshape(-1, 7)
+    now = now[now[:, 0] > 0.5]
+    if not len(now) or path.ndim != 2:
+        return np.inf
+    tau = (np.arange(1, len(path) + 1) / len(path) * DECISION_S)[:, None]       # (F, 1)
+    ox = now[None, :, 1] + now[None, :, 3] * tau                                # (F, K)
+    oy = now[None, :, 2] + now[None, :, 4] * tau
+    beside = np.abs(oy - path[:, None, 2]) < VEHICLE_WIDTH + margin[1]
+    gap = np.abs(ox - path[:, None, 1]) - VEHICLE_LENGTH - margin[0]
+    return float(gap[beside].min()) if beside.any() else np.inf
+
+
 def safe_actions(outcomes: dict[int, np.ndarray], others: np.ndarray, min_ttc: float) -> list[int]:
     """The actions whose 1 s outcome keeps a time-to-collision >= ``min_ttc`` with ``others`` (K, 7)
     extrapolated 1 s at constant velocity; if none does, the ones with the largest (then the
     largest bumper gap).
 
-    Another vehicle changing lanes is taken to occupy both lanes, its lateral position now and 1 s
-    later: highway-env's drivers abort a lane change when it conflicts, so the lane a car is leaving
-    is not yet free. The ego is where its outcome puts it."""
+    ``outcomes[a]`` is the ego's features after the action (7,), or its whole 1 s path (F, 7) one
+    row per frame: then an action whose path comes within a margin of another car on the way
+    (``swept_overlap``) counts as a collision now. Another vehicle changing lanes is taken to
+    occupy both lanes, its lateral position now and 1 s later: highway-env's drivers abort a lane
+    change when it conflicts, so the lane a car is leaving is not yet free. A car on the access
+    ramp is taken to be in the right lane as well, where the ramp ends (it must merge; seen only
+    as a car beside, it was closed on at 10 m/s until it cut in). The ego is where its outcome
+    puts it."""
     now = np.asarray(others, np.float64).reshape(-1, 7)
     later = now.copy()
     later[:, 1:3] += later[:, 3:5] * DECISION_S
+    merging = np.where(now[:, 2] > RAMP_Y, RIGHT_LANE_Y, now[:, 2])
+    lanes = np.stack([now[:, 2], later[:, 2], merging])
     ttc = {}
-    for a, out in outcomes.items():
-        same_lane = (np.abs(out[2] - np.stack([now[:, 2], later[:, 2]])) < LANE_HALF_WIDTH).any(axis=0)
+    for a, path in outcomes.items():
+        path = np.asarray(path, np.float64)
+        out = path[-1] if path.ndim == 2 else path
+        same_lane = (np.abs(out[2] - lanes) < LANE_HALF_WIDTH).any(axis=0)
         ttc[a] = time_to_collision(out, later, same_lane)
+        swept = swept_overlap(path, now)
+        if swept <= 0:
+            ttc[a] = (0.0, min(ttc[a][1], swept))
     ok = [a for a, (t, _) in ttc.items() if t >= min_ttc]
     if ok:
         return sorted(ok)
@@ -123,12 +157,12 @@ def inverse_plan(vehicle, target: np.ndarray, actions: list[int], match_scale=(1
     """The meta-action among ``actions`` whose 1 s outcome is closest to ``target`` (7 raw features);
     with ``safety_ttc > 0`` only among ``safe_actions`` with respect to ``others`` (K, 7)."""
     scale = np.asarray(match_scale, np.float64)
-    outcomes = {a: simulate_alone(vehicle, [a])[0] for a in sorted(actions)}
+    paths = {a: simulate_alone(vehicle, [a], every_frame=True)[0] for a in sorted(actions)}
     if safety_ttc > 0 and others is not None and len(others):
-        actions = safe_actions(outcomes, others, safety_ttc)
+        actions = safe_actions(paths, others, safety_ttc)
     best, best_d = actions[0], np.inf
     for a in sorted(actions):
-        outcome = outcomes[a]
+        outcome = paths[a][-1]
         d = float((((outcome[1:5] - target[1:5]) / scale) ** 2).sum())
         if d < best_d - 1e-12:
             best, best_d = a, d

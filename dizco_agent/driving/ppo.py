@@ -30,7 +30,8 @@ DEFAULT_PPO = Path(__file__).resolve().parent / "models" / "ppo_merge_n2.zip"
 
 
 def train_ppo(out: str | Path, steps: int = 100_000, seed: int = 0, n_envs: int = 4, ramp_vehicle: float = 0.5,
-              traffic_speed: tuple[float, float] = ExpertDataConfig.traffic_speed, progress: bool = True, chunk: int = 10_000, threads: int = 1,
+              traffic_speed: tuple[float, float] = ExpertDataConfig.traffic_speed,
+              target_speeds: tuple[float, ...] = ExpertDataConfig.target_speeds, progress: bool = True, chunk: int = 10_000, threads: int = 1,
               command: str = "python -m dizco_agent.driving.ppo"):
     """Train and save (``out``, an SB3 ``.zip``); returns the model.
 
@@ -48,7 +49,8 @@ def train_ppo(out: str | Path, steps: int = 100_000, seed: int = 0, n_envs: int 
     out = Path(out)
     partial = out.with_name(out.stem + ".partial.zip")
     vec = make_vec_env(lambda: highway_merge_v0.single_agent_env(n_vehicles=2, ramp_vehicle=ramp_vehicle,
-                                                                 randomize_ego=True, traffic_speed=traffic_speed),
+                                                                 randomize_ego=True, traffic_speed=traffic_speed,
+                                                                 target_speeds=target_speeds),
                        n_envs=n_envs, seed=seed)
     if partial.exists():
         model = PPO.load(str(partial), env=vec, device="cpu")
@@ -72,7 +74,8 @@ def train_ppo(out: str | Path, steps: int = 100_000, seed: int = 0, n_envs: int 
     partial.unlink(missing_ok=True)
     final = _recent_return(model)
     record = {"command": command, "config": {"steps": steps, "seed": seed, "n_envs": n_envs, "ramp_vehicle": ramp_vehicle,
-                                             "traffic_speed": list(traffic_speed), "n_vehicles": 2, "randomize_ego": True},
+                                             "traffic_speed": list(traffic_speed), "target_speeds": list(target_speeds),
+                                             "n_vehicles": 2, "randomize_ego": True},
               "timesteps": int(model.num_timesteps), "final_mean_return": None if np.isnan(final) else round(final, 3),
               "wall_s_this_run": round(time.time() - start, 1)}
     text = json.dumps(record, indent=1)
@@ -123,14 +126,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--n-envs", type=int, default=4)
     p.add_argument("--chunk", type=int, default=10_000, help="env steps between resumable checkpoints")
     p.add_argument("--threads", type=int, default=1, help="torch threads")
+    p.add_argument("--target-speeds", type=float, nargs="+", default=list(ExpertDataConfig.target_speeds), metavar="V",
+                   help="m/s grid of FASTER / SLOWER (merge-v0: 20 25 30)")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
     if a.steps < 1:
         print("error: --steps must be positive", file=sys.stderr)
         return 2
     command = "python -m dizco_agent.driving.ppo " + shlex.join(sys.argv[1:] if argv is None else argv)
-    train_ppo(a.out, a.steps, a.seed, a.n_envs, progress=not a.no_progress, chunk=a.chunk, threads=a.threads,
-              command=command)
+    try:
+        highway_merge_v0.parallel_env(target_speeds=tuple(a.target_speeds))      # validates the grid
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    train_ppo(a.out, a.steps, a.seed, a.n_envs, target_speeds=tuple(a.target_speeds), progress=not a.no_progress,
+              chunk=a.chunk, threads=a.threads, command=command)
     print(f"saved {a.out}", file=sys.stderr)
     return 0
 

@@ -59,6 +59,7 @@ OBS_SCALED = np.array([False, True, True, True, True, False, False])
 
 EGO_LANE, EGO_X, EGO_SPEED = ("a", "b", 1), 30.0, 30.0
 RAMP_LANE, RAMP_X, RAMP_SPEED = ("j", "k", 0), 110.0, 20.0
+TARGET_SPEEDS = tuple(float(v) for v in MDPVehicle.DEFAULT_TARGET_SPEEDS)   # merge-v0: 20, 25, 30 m/s
 HIGHWAY_SPAWN, SPAWN_GAP, SPAWN_TRIES = (0.0, 180.0), 15.0, 200
 
 
@@ -100,6 +101,9 @@ class MergeConfig:
     observed_vehicles: int = 5               # Kinematics rows (highway-env's default)
     randomize_ego: bool = False              # vehicle 0 on a random lane / speed (see module doc)
     traffic_speed: tuple[float, float] = (28.5, 31.5)   # m/s range of the highway cars' start (= cruise) speed
+    # The speeds FASTER / SLOWER step between for caller-driven vehicles (MDPVehicle.target_speeds).
+    # merge-v0's (20, 25, 30) cannot brake below 20 m/s, which a car behind a slow merging one needs.
+    target_speeds: tuple[float, ...] = TARGET_SPEEDS
 
     def __post_init__(self):
         n = self.n_vehicles
@@ -128,6 +132,10 @@ class MergeConfig:
         if len(speeds) != 2 or not 0.0 < speeds[0] <= speeds[1] <= 40.0:
             raise ValueError(f"traffic_speed must be (low, high) m/s with 0 < low <= high <= 40, got {self.traffic_speed!r}")
         object.__setattr__(self, "traffic_speed", speeds)
+        grid = tuple(float(v) for v in self.target_speeds) if np.ndim(self.target_speeds) == 1 else ()
+        if len(grid) < 2 or any(b <= a for a, b in zip(grid, grid[1:])) or not 0.0 <= grid[0] or grid[-1] > 40.0:
+            raise ValueError(f"target_speeds must be >= 2 increasing speeds in 0..40 m/s, got {self.target_speeds!r}")
+        object.__setattr__(self, "target_speeds", grid)
         for name, lo in (("horizon", 1), ("observed_vehicles", 1)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
@@ -165,8 +173,9 @@ class MergeScenario(MergeEnv):
 
         def make(i: int, lane_index, x: float, speed: float) -> Vehicle:
             position = road.network.get_lane(lane_index).position(x, 0.0)
-            cls = IDMVehicle if drivers[i] == "idm" else MDPVehicle
-            return cls(road, position, speed=speed)
+            if drivers[i] == "idm":
+                return IDMVehicle(road, position, speed=speed)
+            return MDPVehicle(road, position, speed=speed, target_speeds=np.array(cfg.target_speeds))
 
         # Always draw the same numbers in the same order, so a seed fixes the scene (and
         # switching randomize_ego moves other cars only where the 15 m spawn rule now differs).
@@ -311,8 +320,10 @@ def _raw(o) -> np.ndarray:
     return np.array([1.0, x, y, vx, vy, c, s])
 
 
-def simulate_alone(vehicle: MDPVehicle, actions: Sequence[int], frequency: int = 15) -> list[np.ndarray]:
-    """Features of a copy of ``vehicle`` after each of ``actions`` (1 s each) on an otherwise empty road.
+def simulate_alone(vehicle: MDPVehicle, actions: Sequence[int], frequency: int = 15,
+                   every_frame: bool = False) -> list[np.ndarray]:
+    """Features of a copy of ``vehicle`` after each of ``actions`` (1 s each) on an otherwise empty road;
+    with ``every_frame`` a (frequency, 7) array per action, one row after each simulation frame.
 
     An MDPVehicle's controller never looks at other cars, so this is its exact motion unless it
     collides: the known ego dynamics that the inverse planner inverts. The copy shares the
@@ -327,10 +338,13 @@ def simulate_alone(vehicle: MDPVehicle, actions: Sequence[int], frequency: int =
     road.vehicles.append(twin)
     out = []
     for a in actions:
+        frames = []
         for frame in range(frequency):
             if frame == 0:
                 twin.act(ACTIONS[a])
             twin.act()
             twin.step(1 / frequency)
-        out.append(_raw(twin))
+            if every_frame:
+                frames.append(_raw(twin))
+        out.append(np.asarray(frames) if every_frame else _raw(twin))
     return out

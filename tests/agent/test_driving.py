@@ -11,7 +11,7 @@ from baselines.tree_search import OptimisticPlanner, TreeSearchConfig, TreeSearc
 from dizco_agent.config import SamplerConfig
 from dizco_agent.driving import dataset as ds
 from dizco_agent.driving.planner import (DrivingPlannerConfig, WorldModelPlanner, inverse_plan, safe_actions,
-                                         select_conditions, time_to_collision)
+                                         select_conditions, swept_overlap, time_to_collision)
 from dizco_agent.driving.train import KIND, export_world_model, load_world_model
 from dizco_agent.driving.world_model import DrivingWorldModel, DrivingWorldModelConfig
 from dizco_agent.models.diffusion import guided
@@ -255,6 +255,31 @@ def test_safe_actions_filter_and_fallback():
     merging = _car(132, 2.5, 20, vy=-2.0)
     assert safe_actions(outcomes, np.stack([slow_ahead, merging]), 3.0) == [4]
     assert safe_actions(outcomes, np.stack([slow_ahead, merging]), 10.0) == [4]
+
+
+def test_swept_check_catches_a_lane_change_across_a_car():
+    env = highway_merge_v0.parallel_env(n_vehicles=2, ramp_vehicle=False, idm_vehicles="others")
+    env.reset(seed=0)
+    v = env.scenario.fleet[0]
+    ego = env.state()[0]                                          # right lane, y = 4
+    paths = {a: simulate_alone(v, [a], every_frame=True)[0] for a in env.scenario.available_actions(0)}
+    assert paths[1].shape == (15, 7)
+    np.testing.assert_allclose(paths[1][-1], simulate_alone(v, [1])[0])
+    # a car in the left lane 6 m ahead, 15 m/s slower: at the end of the lane change the ego is
+    # ~9 m ahead of it (the end point alone looks safe), but it cuts across it on the way.
+    beside = _car(ego[1] + 6.0, 0.0, ego[3] - 15.0)
+    assert swept_overlap(paths[0], beside[None]) < 0 < swept_overlap(paths[1], beside[None])
+    assert time_to_collision(paths[0][-1], beside[None] + np.r_[0, ego[3] - 15.0, 0, 0, 0, 0, 0],
+                             np.array([True]))[0] == np.inf
+    assert 0 not in safe_actions(paths, beside[None], 3.0)
+    assert 0 in safe_actions({a: p[-1] for a, p in paths.items()}, beside[None], 3.0)
+
+
+def test_a_car_on_the_ramp_counts_as_in_the_right_lane():
+    idle = _car(130, 4, 30)                                       # the ego's 1 s outcomes, right lane
+    ramp_car = _car(120, 8, 19)                                   # on the ramp, 10 m/s slower, ahead
+    assert safe_actions({1: idle, 0: _car(130, 0.6, 30)}, ramp_car[None], 3.0) == [0]
+    assert safe_actions({1: idle}, _car(120, 0, 19)[None], 3.0) == [1]   # the left lane is not the ramp
 
 
 def test_safety_filter_overrides_the_target_only_when_unsafe():

@@ -129,6 +129,9 @@ def test_idm_agent_ignores_actions():
     ({"traffic_speed": (30.0, 20.0)}, "traffic_speed must be"),
     ({"traffic_speed": (0.0, 20.0)}, "traffic_speed must be"),
     ({"traffic_speed": 25.0}, "traffic_speed must be"),
+    ({"target_speeds": (20.0,)}, "target_speeds must be"),
+    ({"target_speeds": (30.0, 20.0)}, "target_speeds must be"),
+    ({"target_speeds": (20.0, 50.0)}, "target_speeds must be"),
 ])
 def test_bad_config(kwargs, message):
     with pytest.raises(ValueError, match=message):
@@ -171,6 +174,21 @@ def test_traffic_speed_sets_the_highway_cars_cruise_speed():
     for _ in range(3):                                  # IDM keeps cruising at the slow speed
         env.step({"vehicle_0": 1})
     assert (env.state()[2:, 3] <= 20.5).all()
+
+
+def test_target_speeds_let_the_ego_brake_below_merge_v0s_grid():
+    def brake(**kwargs):
+        env = highway_merge_v0.parallel_env(n_vehicles=2, ramp_vehicle=False, idm_vehicles="others", **kwargs)
+        env.reset(seed=0)
+        for _ in range(6):
+            actions = env.scenario.available_actions(0)
+            env.step({"vehicle_0": 4 if 4 in actions else 1})
+        return env.state()[0, 3], env.scenario.fleet[0].target_speed
+    speed, target = brake()
+    assert target == 20.0 and speed > 19.0                  # merge-v0's grid stops at 20 m/s
+    speed, target = brake(target_speeds=(10.0, 15.0, 20.0, 25.0, 30.0))
+    assert target == 10.0 and speed < 12.0
+    assert MergeConfig().target_speeds == (20.0, 25.0, 30.0)
 
 
 def test_randomize_ego_moves_the_ego():
