@@ -16,11 +16,14 @@ Each decision (paper section 4.1):
    With ``safety_ttc > 0`` (our addition, not the paper's: off by default) the match is taken
    only over the actions whose 1 s outcome keeps a time-to-collision of at least ``safety_ttc``
    seconds to every other vehicle in the ego's lane at that moment, the others extrapolated at
-   constant velocity (``safe_actions``); when none does, over those with the largest time (then
-   the largest gap). A one-step check against a myopic model of the others: it catches closing on
-   a slower car, not every conflict of two lane changes, and at 20 m/s (the slowest target speed of
-   a meta-action) the ego cannot brake further. The value used in results was picked on driving
-   seeds 20000.. (``benchmarks.driving`` evaluates on 10000..).
+   constant velocity, and whose whole 1 s path (frame by frame) never comes beside another car
+   within a margin (``safe_actions``); when none does, over those with the largest time (then
+   the largest gap). A car on the access ramp counts as in the right lane, which the ramp ends
+   in. A one-step check against a myopic model of the others: it catches closing on a slower
+   car and cutting across one, not every conflict of two lane changes. With merge-v0's speed
+   grid the slowest target speed is 20 m/s, so the ego cannot brake below it: the env's
+   ``target_speeds`` (``benchmarks.driving --target-speeds``) widens the grid. The values used in
+   results were picked on driving seeds 20000.. (``benchmarks.driving`` evaluates on 10000..).
 
 Decisions are deterministic for a given ``seed``: the noise generator is reseeded by ``reset()``.
 """
