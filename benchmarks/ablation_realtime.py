@@ -31,7 +31,9 @@ from dizco_envs.overcooked.vector import OvercookedVectorEnv
 from .ablation_common import (Models, Variant, add_common, add_planner, build_agent, hypotheses_for, new_figure,
                               planner_from, save_figure, summarize)
 
-MODES = ("async", "sync")
+# async_lookahead: asynchronous, each plan made from where the queued actions take the ego while
+# it plans (RuntimeConfig.lookahead); async: the paper's runtime, which drops the stale steps.
+MODES = ("async", "async_lookahead", "sync")
 
 
 def add_realtime(p: argparse.ArgumentParser) -> None:
@@ -81,8 +83,9 @@ def play_episode(agent, partner, layout: str, steps: int, seed: int, agent_seat:
 def run_mode(models: Models, args: argparse.Namespace, mode: str, partner_name: str) -> dict:
     planner = planner_from(args, models)
     variant = Variant(planner, hypotheses=hypotheses_for(args.layout, planner))
-    runtime = RuntimeConfig(synchronous=mode == "sync", replan_threshold=args.replan_threshold)
-    period = 1.0 / args.fps if mode == "async" else None
+    runtime = RuntimeConfig(synchronous=mode == "sync", replan_threshold=args.replan_threshold,
+                            lookahead=mode == "async_lookahead")
+    period = None if mode == "sync" else 1.0 / args.fps
     episodes: list[list[dict]] = [[], []]
     for seat in (0, 1):
         agent = build_agent(models, args.layout, variant, args.steps, args.seed + 2 * seat,
@@ -99,7 +102,7 @@ def run_mode(models: Models, args: argparse.Namespace, mode: str, partner_name: 
     lat = np.concatenate([np.asarray(e["latencies_ms"], float) for e in flat] + [np.zeros(0)])
     ticks = np.concatenate([np.asarray(e["tick_ms"], float) for e in flat])
     per = (lambda key: summarize([e[key] for e in flat]))
-    return {"mode": mode, "partner": partner_name, "fps": args.fps if mode == "async" else None,
+    return {"mode": mode, "partner": partner_name, "fps": None if mode == "sync" else args.fps,
             "runtime": asdict(runtime), **summarize([e["return"] for e in flat]),
             "returns": [e["return"] for e in flat],
             "as_player_0": summarize([e["return"] for e in episodes[0]]),
@@ -133,7 +136,7 @@ def markdown_realtime(result: dict) -> str:
              "| plans / episode | planner ms (median / p95) | late ticks / episode | steps/s |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for r in result["rows"]:
-        mode = f"async @ {r['fps']:g} steps/s" if r["mode"] == "async" else "sync (ticks wait)"
+        mode = "sync (ticks wait)" if r["mode"] == "sync" else f"{r['mode']} @ {r['fps']:g} steps/s"
         lines.append(f"| {mode} | {r['partner']} | {r['mean']:.1f} ± {r['std']:.1f} (n={r['episodes']}) "
                      f"| {r['underruns']['mean']:.1f} ± {r['underruns']['std']:.1f} | {r['underrun_rate']:.3f} "
                      f"| {r['stale_dropped']['mean']:.1f} | {r['plans']['mean']:.1f} "

@@ -134,7 +134,12 @@ class RuntimeConfig:
     """The asynchronous action queue (paper section 4.2, appendix B)."""
 
     queue_size: int = 32               # H_fixed actions at most
-    replan_threshold: int = 4          # re-plan when fewer actions than this remain
+    # Re-plan when fewer actions than this remain. 8 (= async_plan_steps) re-plans as soon as a
+    # plan lands, so each plays only the 1-2 ticks the next one takes, as the synchronous agent
+    # re-plans every 2 steps; at 4 each plan played ~5 steps open-loop. With lookahead, vs the
+    # training partner bc_train (real-time ablation, counter circuit, n = 10 over seeds 0 and 7):
+    # 38.0 at 8, 15.0 at 4 (n = 4); without lookahead 20.0 at 8.
+    replan_threshold: int = 8
     synchronous: bool = False          # True: plan in the caller's thread (offline evaluation)
     fallback_action: int = 4           # STAY when the queue is empty
     # Actions grounded per plan when asynchronous (PlannerConfig.plan_steps when synchronous). A
@@ -143,6 +148,12 @@ class RuntimeConfig:
     # underruns, team reward 0). It must exceed the planner latency in ticks plus replan_threshold;
     # the paper's H_plan = 8.
     async_plan_steps: int = 8
+    # Asynchronous only: plan from where the queue will have taken the ego by the time the plan
+    # lands (the real engine stepped with the queued actions the planner is expected to take,
+    # the partner repeating its last action), and keep those actions instead of dropping the
+    # plan's first steps. Without it, a plan made for tick t is played from t + latency: its
+    # first steps are dropped and the rest assume an ego that did them, which it did not.
+    lookahead: bool = True
 
 
 def planner_and_runtime(overrides: dict[str, Any], extra: tuple[str, ...] = (),

@@ -27,8 +27,11 @@ import numpy as np
 import torch
 
 from baselines.policy import PolicyBase
+from dizco_envs.overcooked.constants import Action
 from dizco_envs.overcooked.decode import decode_lossless_checked
+from dizco_envs.overcooked.engine import step as engine_step
 from dizco_envs.overcooked.layouts import load_layout
+from dizco_envs.overcooked.lossless import encode_lossless
 from dizco_envs.overcooked.observations import ObsType
 from dizco_envs.overcooked_v0 import AGENTS
 
@@ -157,6 +160,8 @@ class DizcoPolicy(PolicyBase):
         self._state = None
         self._t = 0
         self._transitions: deque = deque()    # (s, s') not yet scored by partner inference
+        self._last_action: int | None = None
+        self._partner_action = int(Action.STAY)   # the partner's last action (lookahead's guess)
         if self.partner_inference is not None:
             self.partner_inference.reset()
 
@@ -166,6 +171,9 @@ class DizcoPolicy(PolicyBase):
         if not decoded.valid[0]:
             raise ValueError(f"DizcoPolicy: the observation is not a valid kitchen: {decoded.reasons[0]}")
         state = decoded.state
+        if self._state is not None and self.runtime_cfg.lookahead and not self.runtime_cfg.synchronous:
+            seen = self.inverse.consistent_partner_actions(self._state, state, 0, self._last_action)
+            self._partner_action = int(seen[0]) if len(seen) else int(Action.STAY)
         if self._state is not None and self.partner_inference is not None:
             # Scored in the planner's thread (``_plan``): running every hypothesis partner here
             # would make this call, which the game waits on, as slow as a plan.
@@ -176,7 +184,8 @@ class DizcoPolicy(PolicyBase):
         self._history.append(obs)
         context = (state, np.stack(self._history), self._t)
         self._t += 1
-        return self.runtime.act(context)
+        self._last_action = self.runtime.act(context)
+        return self._last_action
 
     def act_batch(self, observations: np.ndarray) -> np.ndarray:
         obs = self._check(observations, batched=True)
@@ -197,7 +206,21 @@ class DizcoPolicy(PolicyBase):
                 return PartnerCondition(tuple(int(i) for i in ids), tuple(float(w) for w in weights))
         return PartnerCondition.unconditional()
 
-    def _plan(self, context) -> np.ndarray:
+    def _predict(self, context, committed: list[int]):
+        """The context ``committed`` ego actions later: the real engine stepped with them, the
+        partner repeating its last action (lookahead: where the ego will be when the plan lands)."""
+        state, history, t = context
+        s, frames = state.copy(), list(history)
+        joint = np.array([[0, self._partner_action]], np.int64)
+        for a in committed:
+            joint[0, 0] = int(a)
+            engine_step(self.layout, s, joint, validate=False)
+            frames.append(encode_lossless(self.layout, s, self.horizon)[0, 0])
+        return s, np.stack(frames[len(frames) - len(history):]), t + len(committed)
+
+    def _plan(self, context, committed: list[int] | None = None) -> np.ndarray:
+        if committed:
+            context = self._predict(context, committed)
         state, history, t = context
         cfg = self.planner_cfg
         self._plans += 1

@@ -10,11 +10,18 @@ acting from the queue / fallback. ``synchronous=True`` plans in the caller's thr
 (offline evaluation: a plan is made when the queue is empty, its actions all run, nothing is
 dropped).
 
+With ``lookahead``, and a planner that takes a ``committed`` argument (others are called as
+before), the planner is called as ``planner(observation, committed)``: ``committed``
+are the queued actions expected to play while it runs (as many as the recent plans took ticks),
+and it plans for the tick after them. When the plan lands, those of them not yet played stay in
+front of it, and only ticks beyond them are dropped from it.
+
 Counters (``RuntimeStats``): plans made, planner latency (ms) per plan, underruns, stale steps
 dropped, planner errors.
 """
 from __future__ import annotations
 
+import inspect
 import threading
 import time
 from collections import deque
@@ -78,6 +85,8 @@ class AgentRuntime:
         self._tick = 0
         self._thread: threading.Thread | None = None
         self._closed = False
+        self._recent_elapsed: deque[int] = deque([1], maxlen=5)   # ticks per plan (lookahead)
+        self.lookahead = config.lookahead and _takes_committed(planner)
 
     # -- the execution loop -------------------------------------------------------------------
     def act(self, observation: Any) -> int:
@@ -108,13 +117,18 @@ class AgentRuntime:
         if self._closed:
             return
         started = self._tick
-        self._thread = threading.Thread(target=self._plan, args=(observation, started), daemon=True)
+        committed = None
+        if self.lookahead:
+            expect = int(np.median(self._recent_elapsed))
+            with self._lock:
+                committed = self.queue.peek()[:expect]
+        self._thread = threading.Thread(target=self._plan, args=(observation, started, committed), daemon=True)
         self._thread.start()
 
-    def _plan(self, observation: Any, started: int) -> None:
+    def _plan(self, observation: Any, started: int, committed: list[int] | None = None) -> None:
         t0 = time.perf_counter()
         try:
-            plan = list(self.planner(observation))
+            plan = list(self.planner(observation) if committed is None else self.planner(observation, committed))
         except Exception:   # a failing planner must not freeze the game: keep acting on what we have
             with self._lock:
                 self.stats.planner_errors += 1
@@ -124,8 +138,14 @@ class AgentRuntime:
             elapsed = self._tick - started   # ticks that passed while planning: those steps are gone
             self.stats.plans += 1
             self.stats.latencies_ms.append(latency)
-            self.stats.stale_dropped += min(elapsed, len(plan))
-            self.queue.replace(plan[elapsed:])
+            if committed is None:
+                self.stats.stale_dropped += min(elapsed, len(plan))
+                self.queue.replace(plan[elapsed:])
+            else:                            # the plan starts after the committed actions
+                self._recent_elapsed.append(elapsed)
+                late = max(0, elapsed - len(committed))
+                self.stats.stale_dropped += min(late, len(plan))
+                self.queue.replace(self.queue.peek()[: max(0, len(committed) - elapsed)] + plan[late:])
 
     def planned(self) -> list[int]:
         """The actions queued now (what the agent intends to do next)."""
@@ -147,3 +167,10 @@ class AgentRuntime:
     def close(self) -> None:
         self._closed = True
         self.wait()
+
+
+def _takes_committed(planner: Callable) -> bool:
+    try:
+        return "committed" in inspect.signature(planner).parameters
+    except (TypeError, ValueError):      # a builtin or C callable: call it the plain way
+        return False

@@ -11,6 +11,7 @@ from dizco_agent.models.proposer import ActionProposer
 from dizco_agent.models.world_model import WorldModel
 from dizco_agent.policy import DizcoPolicy
 from dizco_envs import overcooked_v0
+from dizco_envs.overcooked.decode import decode_lossless_checked
 
 
 def _tiny_agent(layout="counter_circuit", runtime=RuntimeConfig(synchronous=True), **planner):
@@ -121,3 +122,29 @@ def test_async_plans_ground_async_plan_steps_actions():
         agent.runtime.wait(timeout=60)
         assert len(agent.last_search.actions) == want
         agent.close()
+
+
+def test_lookahead_plans_from_where_the_committed_actions_lead():
+    from dizco_envs.overcooked.constants import Action
+    from dizco_envs.overcooked.engine import step
+    from dizco_envs.overcooked.lossless import encode_lossless
+    agent = _tiny_agent(runtime=RuntimeConfig(lookahead=True, async_plan_steps=6), sims_per_candidate=1)
+    env = overcooked_v0.parallel_env(horizon=50)
+    obs, _ = env.reset(seed=0)
+    a0 = agent.act(obs["player_0"])
+    agent.runtime.wait(timeout=60)
+    # the partner walks north: the agent reads that action off the next observation
+    obs, *_ = env.step({"player_0": a0, "player_1": int(Action.NORTH)})
+    agent.act(obs["player_0"])
+    agent.runtime.wait(timeout=60)
+    assert agent._partner_action == int(Action.NORTH)
+    state = decode_lossless_checked(agent.layout, obs["player_0"][None], timestep=1).state
+    history = np.stack([obs["player_0"]] * agent.history_len)
+    s, frames, t = agent._predict((state, history, 1), [int(Action.EAST), int(Action.SOUTH)])
+    want = state.copy()
+    for a in (Action.EAST, Action.SOUTH):
+        step(agent.layout, want, np.array([[int(a), int(Action.NORTH)]]))
+    assert s.equal(want).all() and t == 3 and frames.shape == history.shape
+    np.testing.assert_array_equal(frames[-1], encode_lossless(agent.layout, want, agent.horizon)[0, 0])
+    np.testing.assert_array_equal(frames[0], history[2])          # the window slid by two frames
+    agent.close()

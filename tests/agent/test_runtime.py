@@ -78,3 +78,38 @@ def test_failing_planner_falls_back_and_counts():
     assert rt.stats.planner_errors >= 1 and rt.stats.underruns == 5
     summary = rt.stats.summary()
     assert summary["underruns"] == 5 and summary["plans"] == 0
+
+
+def test_lookahead_plans_after_the_committed_actions_and_keeps_them():
+    gates = [threading.Event(), threading.Event()]
+    calls = []
+
+    def planner(obs, committed=None):
+        calls.append(committed)
+        gates[len(calls) - 1].wait(5)
+        return [0, 0, 0, 0, 0] if len(calls) == 1 else [10, 11, 12, 13, 14, 15]
+
+    rt = AgentRuntime(planner, RuntimeConfig(replan_threshold=5, lookahead=True, fallback_action=4))
+    assert rt.act("s0") == 4                        # nothing queued yet: fallback; plan 1 starts
+    gates[0].set()
+    rt.wait(2)
+    # it started on tick 0, which the fallback played, and nothing was committed: one step dropped.
+    assert calls == [[]] and rt.planned() == [0, 0, 0, 0] and rt.stats.stale_dropped == 1
+    # below the threshold: plan 2 starts with as many queued actions as the recent plans took
+    # ticks (1) as committed, and is made for the tick after them.
+    assert rt.act("s1") == 0
+    assert calls[1] == [0]
+    rt.act("s2")                                    # ... which is played while it runs
+    gates[1].set()
+    rt.wait(2)
+    # it landed 2 ticks after it started: the committed action covered one, the other is dropped.
+    assert rt.planned() == [11, 12, 13, 14, 15] and rt.stats.stale_dropped == 2
+    # a planner without a `committed` argument is called the plain way: the same 2 ticks drop
+    # the first two steps of its plan.
+    release = threading.Event()
+    plain = AgentRuntime(lambda obs: release.wait(5) and [10, 11, 12], RuntimeConfig(replan_threshold=1))
+    plain.act(None)
+    plain.act(None)
+    release.set()
+    plain.wait(2)
+    assert plain.planned() == [12] and plain.stats.stale_dropped == 2

@@ -148,13 +148,14 @@ def test_world_model_needs_the_dataset(tmp_path, monkeypatch):
 def test_realtime(tmp_path, capsys):
     doc, printed = _run("realtime", PLAY + ["--fps", "200", "--partner-mode", "unconditional"], tmp_path, capsys)
     rows = {r["mode"]: r for r in doc["rows"]}
-    assert set(rows) == {"async", "sync"} and doc["fps"] == 200
+    assert set(rows) == {"async", "async_lookahead", "sync"} and doc["fps"] == 200
     for r in rows.values():
         assert r["episodes"] == 2 and r["plans"]["mean"] >= 1 and r["planner_errors"] == 0
         assert {"underruns", "underrun_rate", "stale_dropped", "latency_ms", "late_ticks", "steps_per_s"} <= r.keys()
     assert rows["sync"]["underruns"]["mean"] == 0 and rows["sync"]["stale_dropped"]["mean"] == 0
     assert rows["async"]["runtime"]["synchronous"] is False and rows["sync"]["fps"] is None
-    assert "async @ 200 steps/s" in printed
+    assert rows["async_lookahead"]["runtime"]["lookahead"] is True and rows["async"]["runtime"]["lookahead"] is False
+    assert "async @ 200 steps/s" in printed and "async_lookahead @ 200 steps/s" in printed
 
 
 def test_missing_models_name_the_training_command(tmp_path, monkeypatch):
