@@ -145,8 +145,7 @@ class RuntimeConfig:
     # Actions grounded per plan when asynchronous (PlannerConfig.plan_steps when synchronous). A
     # plan arrives one or two ticks after it was started and those steps are dropped, so with
     # plan_steps = 2 nearly nothing was left to play (real-time ablation: 99.9% of ticks were
-    # underruns, team reward 0). It must exceed the planner latency in ticks plus replan_threshold;
-    # the paper's H_plan = 8.
+    # underruns, team reward 0). It must exceed the planner latency in ticks; the paper's H_plan = 8.
     async_plan_steps: int = 8
     # Asynchronous only: plan from where the queue will have taken the ego by the time the plan
     # lands (the real engine stepped with the queued actions the planner is expected to take,
