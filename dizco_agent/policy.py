@@ -171,7 +171,7 @@ class DizcoPolicy(PolicyBase):
         if not decoded.valid[0]:
             raise ValueError(f"DizcoPolicy: the observation is not a valid kitchen: {decoded.reasons[0]}")
         state = decoded.state
-        if self._state is not None and self.runtime_cfg.lookahead and not self.runtime_cfg.synchronous:
+        if self._state is not None and self.runtime.lookahead:
             seen = self.inverse.consistent_partner_actions(self._state, state, 0, self._last_action)
             self._partner_action = int(seen[0]) if len(seen) else int(Action.STAY)
         if self._state is not None and self.partner_inference is not None:

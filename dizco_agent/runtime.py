@@ -86,7 +86,8 @@ class AgentRuntime:
         self._thread: threading.Thread | None = None
         self._closed = False
         self._recent_elapsed: deque[int] = deque([1], maxlen=5)   # ticks per plan (lookahead)
-        self.lookahead = config.lookahead and _takes_committed(planner)
+        # Only asynchronous plans land late, and only a planner taking ``committed`` can use it.
+        self.lookahead = config.lookahead and not config.synchronous and _takes_committed(planner)
 
     # -- the execution loop -------------------------------------------------------------------
     def act(self, observation: Any) -> int:

@@ -22,6 +22,7 @@ import numpy as np
 
 from dizco_envs import highway_merge_v0
 from dizco_envs.atomic_file import atomic_write
+from dizco_envs.highway.scenario import MergeConfig
 from dizco_envs.highway_merge_v0 import HighwayMergeParallelEnv, agent_index
 
 from .dataset import ExpertDataConfig
@@ -135,7 +136,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     command = "python -m dizco_agent.driving.ppo " + shlex.join(sys.argv[1:] if argv is None else argv)
     try:
-        highway_merge_v0.parallel_env(target_speeds=tuple(a.target_speeds))      # validates the grid
+        MergeConfig(target_speeds=tuple(a.target_speeds))                       # validates the grid
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
