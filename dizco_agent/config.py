@@ -45,6 +45,9 @@ class WorldModelConfig:
     blocks: int = 6                    # FiLM residual blocks of 2 3x3 convs: 12 convs cover the 8 x 5 grid
     cond_dim: int = 256                # width of the FiLM vector: noise + state + partner embeddings
     action_embed: int = 4              # per-step ego action embedding; H of them become input planes
+    # Also give the plan as H planes of the ego's dead-reckoned path (models/plan_path.py). Off in
+    # the shipped models, which predate it.
+    path_planes: bool = False
     cond_dropout: float = 0.1          # classifier-free guidance dropout of each condition
     sigma_data: float = 0.25           # EDM preconditioning: the std of the change x - s_t (measured: 0.23)
     # Training noise levels, ln sigma ~ N(mean, std^2). EDM's image default (-1.2) puts most samples

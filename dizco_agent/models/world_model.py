@@ -46,6 +46,7 @@ from dizco_envs.overcooked.lossless import NUM_CHANNELS, base_planes
 from .diffusion import EDM, Condition, drop_ids, guided, sample
 from .grid_net import GridNet
 from .nets import as_tensor, NoiseEmbedding, Normalizer, StateEncoder
+from .plan_path import plan_path_planes, walkable
 
 NULL_ACTION = NUM_ACTIONS      # the learned "no plan given" action id
 GUIDED_CONDITIONS = ("actions", "partner")
@@ -73,6 +74,9 @@ class WorldModel(nn.Module):
         self.state_encoder = StateEncoder(self.width, self.height, cfg.cond_dim)
         self.noise_embed = NoiseEmbedding(cfg.cond_dim)
         in_ch = cfg.horizon * len(self.dynamic) + NUM_CHANNELS + cfg.horizon * cfg.action_embed
+        if cfg.path_planes:                                              # + the plan's ego path
+            in_ch += cfg.horizon
+            self.register_buffer("floor", walkable(static), persistent=False)
         self.grid_net = GridNet(in_ch, cfg.horizon * len(self.dynamic), cfg.cond_dim, cfg.hidden_channels,
                                 cfg.blocks)
         self.input_gain = nn.Linear(cfg.cond_dim, len(self.dynamic))     # starts at 0: plain EDM
@@ -141,14 +145,20 @@ class WorldModel(nn.Module):
         if partner.min() < 0 or partner.max() > self.cfg.num_partners:
             raise ValueError(f"partner ids must lie in [0, {self.cfg.num_partners}] "
                              f"({self.cfg.num_partners} = dropped)")
-        return Condition({"ctx": state_embedding + self.partner_embed(partner), "act": self.action_embed(actions),
-                          "planes": planes})
+        cond = {"ctx": state_embedding + self.partner_embed(partner), "act": self.action_embed(actions),
+                "planes": planes}
+        if self.cfg.path_planes:
+            cond["path"] = plan_path_planes(as_tensor(state, torch.float32, dev), actions, self.floor)
+        return Condition(cond)
 
     def net(self, x_in: Tensor, c_noise: Tensor, cond: Condition) -> Tensor:
         """The raw EDM network F on the change x - s_t: (B, H, C_dyn, W, Hg) -> same shape."""
         b, h = x_in.shape[:2]
         acts = cond["act"].reshape(b, -1, 1, 1).expand(-1, -1, self.width, self.height)
-        grid = torch.cat([x_in.reshape(b, -1, self.width, self.height), cond["planes"], acts], dim=1)
+        parts = [x_in.reshape(b, -1, self.width, self.height), cond["planes"], acts]
+        if self.cfg.path_planes:
+            parts.append(cond["path"])
+        grid = torch.cat(parts, dim=1)
         emb = self.noise_embed(c_noise) + cond["ctx"]
         gain = self.input_gain(emb).view(b, 1, -1, 1, 1)
         return torch.addcmul(self.grid_net(grid, emb).view(b, h, *self.frame_shape), gain, x_in)

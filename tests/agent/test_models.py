@@ -351,3 +351,18 @@ def test_bf16_training_and_sampling_run(tmp_path):
     x = wm.sample(batch["state"], batch["ego_actions"], batch["partner_id"], SamplerConfig(steps=2, bf16=True),
                   {"actions": 1.0, "partner": 1.0})
     assert x.dtype == torch.float32 and torch.isfinite(x).all()
+
+
+def test_resume_accepts_a_checkpoint_older_than_a_new_default_field(tmp_path):
+    ds = SyntheticWindows("counter_circuit", 4)
+    cfg = tiny_wm(train_steps=2)
+    loop = replace(QUIET, checkpoint_every=2)
+    train("world_model", cfg, ds, tmp_path, loop)
+    meta_path = latest_checkpoint(tmp_path).with_suffix(".json")
+    meta = json.loads(meta_path.read_text())
+    del meta["config"]["path_planes"]                    # as written before the field existed
+    meta_path.write_text(json.dumps(meta))
+    train("world_model", replace(cfg, train_steps=3), ds, tmp_path, loop)      # extends: same run
+    assert latest_checkpoint(tmp_path).name == "step_00000003"
+    with pytest.raises(CheckpointError, match="another model"):
+        train("world_model", replace(cfg, train_steps=4, path_planes=True), ds, tmp_path, loop)
