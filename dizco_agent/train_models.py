@@ -45,18 +45,26 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, help="training steps (default: the config's train_steps)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--device", default="cpu", help="cpu, cuda or auto")
+    parser.add_argument("--path-planes", action="store_true",
+                        help="world model: also give the plan as the ego's dead-reckoned path (models/plan_path.py)")
+    parser.add_argument("--run-dir", help="checkpoints (default: runs/<layout>/<model>; a run with another "
+                                          "config needs its own)")
     args = parser.parse_args(argv)
+    if args.path_planes and args.model != "world_model":
+        parser.error("--path-planes applies to --model world_model only")
     torch.set_num_threads(args.threads)
     cls = CONFIGS[args.model]
     cfg = cls(layout=args.layout)
     if args.steps:
         cfg = replace(cfg, train_steps=args.steps)
     if args.model == "world_model":
-        cfg = replace(cfg, num_partners=max(e.partner_id for e in training_population(args.layout)) + 1)
+        cfg = replace(cfg, num_partners=max(e.partner_id for e in training_population(args.layout)) + 1,
+                      path_planes=args.path_planes)
     history = getattr(cfg, "history", 0)
     train_set, _ = held_out_split(args.layout, cfg.horizon, history)
     command = shlex.join(["python", "-m", "dizco_agent.train_models", *(sys.argv[1:] if argv is None else argv)])
-    model = train(args.model, cfg, train_set, Path("runs") / args.layout / args.model,
+    run_dir = Path(args.run_dir) if args.run_dir else Path("runs") / args.layout / args.model
+    model = train(args.model, cfg, train_set, run_dir,
                   TrainConfig(device=args.device), command=command)
     stem = export_model(model, args.model, CHECKPOINTS / args.layout / args.model, command=command,
                         extra={"config_fields": [f.name for f in fields(cls)]})
