@@ -108,7 +108,7 @@ def _curve(values: np.ndarray) -> dict:
 
 
 def accuracy(imagine: Imagine, data: WindowDataset, idx: np.ndarray, samples: int, batch: int) -> dict:
-    wrong, still = [], []
+    wrong, still, ego_moved, ego_wrong = [], [], [], []
     for chunk in _chunks(idx, batch // samples):
         b = data.batch(chunk)
         rep = (lambda a: np.repeat(a, samples, axis=0))
@@ -117,11 +117,19 @@ def accuracy(imagine: Imagine, data: WindowDataset, idx: np.ndarray, samples: in
         wrong.append((pred != truth).reshape(*truth.shape[:2], -1).sum(axis=2))
         s0 = dynamic_planes(b["state"])[:, None]
         still.append((s0 != b["future"]).reshape(*b["future"].shape[:2], -1).sum(axis=2))
+        # The ego's own location after the first action: set by that action unless the partner
+        # is in the way, so it shows how far the model follows the plan (channel 0 = player_i_loc).
+        ego_moved.append((truth[:, 0, 0] != rep(s0)[:, 0, 0]).any(axis=(1, 2)))
+        ego_wrong.append((pred[:, 0, 0] != truth[:, 0, 0]).any(axis=(1, 2)))
+    moved, ego_bad = np.concatenate(ego_moved), np.concatenate(ego_wrong)
     wrong_a, still_a = np.concatenate(wrong).astype(float), np.concatenate(still).astype(float)
     return {"steps": list(range(1, wrong_a.shape[1] + 1)), "windows": int(len(idx)), "samples_per_window": samples,
             "cells_per_frame": int(np.prod(data.batch(idx[:1])["future"].shape[2:])),
             "state_match": _curve((wrong_a == 0).astype(float)), "mismatch_cells": _curve(wrong_a),
-            "persistence": {"state_match": _curve((still_a == 0).astype(float)), "mismatch_cells": _curve(still_a)}}
+            "persistence": {"state_match": _curve((still_a == 0).astype(float)), "mismatch_cells": _curve(still_a)},
+            "ego_first_step_wrong": {"when_moved": float(ego_bad[moved].mean()) if moved.any() else None,
+                                     "when_still": float(ego_bad[~moved].mean()) if (~moved).any() else None,
+                                     "moved": int(moved.sum()), "n": int(moved.size)}}
 
 
 def _rate(ok: np.ndarray, exact: np.ndarray) -> dict:
@@ -182,6 +190,10 @@ def markdown_world_model(result: dict) -> str:
         i = k - 1
         lines.append(f"| {k} | {sm['mean'][i]:.3f} ± {sm['std'][i]:.3f} | {mc['mean'][i]:.2f} ± {mc['std'][i]:.2f} "
                      f"| {ps['mean'][i]:.3f} | {pm['mean'][i]:.2f} |")
+    ego = acc["ego_first_step_wrong"]
+    if ego["when_moved"] is not None:
+        lines += ["", f"ego location after the first action wrong: {ego['when_moved']:.1%} of the {ego['moved']} "
+                      f"windows where the ego moved, {ego['when_still'] or 0:.1%} of the others"]
     lines += ["", f"controllability: {ctl['windows']} windows x 6 first actions x {ctl['samples_per_action']} samples",
               "| conditioning first action | controlled | exact action | n |", "|---|---|---|---|"]
     for name, r in ([(a["action"], a) for a in ctl["per_action"]]

@@ -42,7 +42,9 @@ PlannerConfig as a dict; not for world_model), and per command:
 - ``world_model``: ``data``, ``episodes_in_data``, ``partner_condition``, ``guidance``,
   ``sampler_steps``, ``accuracy`` {``steps`` [1..H], ``windows``, ``samples_per_window``,
   ``cells_per_frame``, ``state_match`` / ``mismatch_cells`` {``mean`` [H], ``std`` [H], ``n``},
-  ``persistence`` {``state_match``, ``mismatch_cells``} (the copy-s_t baseline)},
+  ``persistence`` {``state_match``, ``mismatch_cells``} (the copy-s_t baseline),
+  ``ego_first_step_wrong`` {``when_moved``, ``when_still``, ``moved``, ``n``} (the ego's location
+  after its first action: wrong rate where it moved / stayed)},
   ``controllability`` {``windows``, ``samples_per_action``, ``overall`` / ``true_first_action`` /
   ``replaced_first_action`` {``rate``, ``std``, ``exact_rate``, ``n``}, ``per_action`` [six of
   those with ``action``]}.

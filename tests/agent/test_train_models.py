@@ -43,3 +43,15 @@ def test_missing_dataset_is_a_clear_error(tmp_path, monkeypatch):
     monkeypatch.setattr(train_models, "training_population", lambda layout: PARTNERS)
     with pytest.raises(FileNotFoundError, match="dizco data dizco --layout counter_circuit"):
         train_models.main(["--layout", "counter_circuit", "--model", "proposer", "--steps", "1"])
+
+
+def test_path_planes_world_model_trains_in_its_own_run_dir(workspace):
+    args = ["--layout", "counter_circuit", "--model", "world_model", "--steps", "2"]
+    assert train_models.main(args) == 0
+    with pytest.raises(Exception, match="another model"):           # same run dir, other config
+        train_models.main(args + ["--path-planes"])
+    assert train_models.main(args + ["--path-planes", "--run-dir", "runs/wm_path"]) == 0
+    meta = (workspace / "ckpt" / "counter_circuit" / "world_model.json").read_text()
+    assert '"path_planes": true' in meta and "--path-planes" in meta
+    with pytest.raises(SystemExit):
+        train_models.main(["--model", "proposer", "--path-planes"])

@@ -133,6 +133,9 @@ def test_world_model(tmp_path, capsys, shards):
     for curve in (acc["state_match"], acc["mismatch_cells"], acc["persistence"]["state_match"]):
         assert len(curve["mean"]) == len(curve["std"]) == 32 and curve["n"] == 3
     assert all(0 <= v <= 1 for v in acc["state_match"]["mean"])
+    ego = acc["ego_first_step_wrong"]
+    assert ego["n"] == 3 and 0 <= ego["moved"] <= 3
+    assert all(v is None or 0 <= v <= 1 for v in (ego["when_moved"], ego["when_still"]))
     assert ctl["overall"]["n"] == 2 * 6 and ctl["true_first_action"]["n"] == 2
     assert [a["action"] for a in ctl["per_action"]] == ["NORTH", "SOUTH", "EAST", "WEST", "STAY", "INTERACT"]
     assert all(a["exact_rate"] <= a["rate"] for a in ctl["per_action"])
