@@ -6,7 +6,8 @@ fixed per layout and copied in by ``decode_planes``). The denoiser is a conv net
 current state's 26 planes and the H ego actions, each embedded to ``action_embed`` numbers and
 broadcast over the grid, so a cell sees what is on it now, what the plan does and its
 neighbourhood. The noise level, a global embedding of the state and the partner identity enter
-through the FiLM vector.
+through the FiLM vector. With ``cfg.path_planes`` the plan also comes as H planes of the ego's
+dead-reckoned path (``plan_path.py``), which the broadcast embeddings leave the net to work out.
 
 Two further choices make it accurate:
 
