@@ -27,7 +27,10 @@ DYNAMIC_CHANNELS: tuple[int, ...] = tuple(c for c in range(NUM_CHANNELS) if not 
 @dataclass(frozen=True)
 class DataConfig:
     layout: str = "counter_circuit"
-    expert: str = "expert"             # the cooperator whose seat is the ego
+    # The cooperator whose seat is the ego: any shipped policy but the held-out ones. "expert" (the
+    # PPO best response to the population) made the world models' data; the shipped proposers
+    # learn from the scripted player that plays best with the training population (README).
+    expert: str = "expert"
     episodes_per_partner: int = 40     # 400-step episodes of the expert with each training partner
     episodes_per_shard: int = 20
     horizon: int = 400
@@ -102,7 +105,7 @@ class SamplerConfig:
 @dataclass(frozen=True)
 class PlannerConfig:
     """Algorithm 1's knobs. Paper (offline): I=10, J=5; real time: I=5, J=2; H=32, H_plan=8, rtg=150.
-    Ours differ from the paper's where a comment says why (H_plan, grounding_margin)."""
+    Ours differ from the paper's where a comment says why (H_plan, reward_to_go, grounding_margin)."""
 
     num_candidates: int = 5            # I
     sims_per_candidate: int = 2        # J
@@ -113,7 +116,13 @@ class PlannerConfig:
     # proposer alone 15 at H_plan 8, 30 at 4, 60 at 2, 67.5 at 1; full DiZCo 20 at 8, 40 at 2
     # (2 per seat). 2 keeps a plan every other step within the real-time budget.
     plan_steps: int = 2
-    reward_to_go: float = 150.0
+    # The reward-to-go asked of the proposer. The paper's 150 asked the proposer trained on the
+    # scripted expert's data (returns 13-214 per episode over the partners) for the play of episodes
+    # with its strongest partners, in which the partner does much of the work. Picked with the
+    # training partner bc_train only (proposer alone, 8 episodes per seat): counter circuit 75.0 /
+    # 78.8 / 65.0 / 71.2 / 55.0 at 60 / 80 / 100 / 120 / 150, multi-strategy 58.8 / 58.8 / 60.0 /
+    # 61.2 / 51.2.
+    reward_to_go: float = 80.0
     # RewardConfig.shaping_weight of R (0: R is the team reward). With 0 no imagined future of the
     # shipped world model delivered within H = 32 (100 of 100 plans vs bc_train returned 0), so the
     # argmax always fell on candidate 0 and I, J changed nothing (search-budget ablation). Potting
@@ -121,9 +130,13 @@ class PlannerConfig:
     # (4 episodes per seat): counter circuit 52.5 at 0, 67.5 at 1; multi-strategy 32.5 and 30.0.
     reward_shaping: float = 1.0
     # Inverse dynamics keeps the plan's own action while its successor is within this many cells
-    # of the best match (0 = the paper's pure argmin). Picked with the training partner bc_train
-    # (4 episodes per seat; margin 0: 2.5, 3: 7.5, always the plan: 10) - the world model blurs moves.
-    grounding_margin: int = 3
+    # of the best match (0 = the paper's pure argmin; None = always the plan's action: D then only
+    # infers the partner's actions along the imagined frames). With the shipped world model
+    # (trained on the PPO expert's data) D overrides good proposer actions with the moves of a
+    # blurred imagined frame. Picked with the training partner bc_train (8 episodes per seat, the
+    # scripted-expert proposer): counter circuit 35.0 at 3, 77.5 at None; multi-strategy 23.8 and
+    # 66.2 (earlier proposer, 4 per seat: 2.5 at 0, 7.5 at 3, 10 at None).
+    grounding_margin: int | None = None
     proposer_guidance: float = 1.5     # CFG weight on the reward-to-go condition
     world_guidance: float = 1.0        # CFG weight on the action / partner conditions
     partner_mode: str = "infer"        # "unconditional" | "infer" | "oracle"

@@ -31,11 +31,17 @@ HELD_OUT_FRAC = 0.05
 CONFIGS = {"world_model": WorldModelConfig, "proposer": ProposerConfig}
 
 
-def held_out_split(layout: str, horizon: int, history: int) -> tuple[WindowDataset, WindowDataset]:
-    data = Path("runs") / layout / "data"
+def held_out_split(layout: str, horizon: int, history: int,
+                   data: str | Path | None = None) -> tuple[WindowDataset, WindowDataset]:
+    """(train, held-out) windows of ``data`` (default ``runs/<layout>/data``), split by episode."""
+    data = Path(data) if data is not None else Path("runs") / layout / "data"
     if not data.is_dir():
-        raise FileNotFoundError(f"no dataset in {data}; make it with: dizco data dizco --layout {layout}")
-    return WindowDataset(data, horizon=horizon, history=history).split(HELD_OUT_FRAC, seed=0)
+        raise FileNotFoundError(f"no dataset in {data}; make it with: dizco data dizco --layout {layout}"
+                                + ("" if data.name == "data" else f" --out {data}"))
+    windows = WindowDataset(data, horizon=horizon, history=history)
+    if windows.layout.name != layout:
+        raise ValueError(f"dataset {data} is of layout {windows.layout.name!r}, not {layout!r}")
+    return windows.split(HELD_OUT_FRAC, seed=0)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -47,6 +53,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--device", default="cpu", help="cpu, cuda or auto")
     parser.add_argument("--path-planes", action="store_true",
                         help="world model: also give the plan as the ego's dead-reckoned path (models/plan_path.py)")
+    parser.add_argument("--data", help="dataset folder (default runs/<layout>/data); e.g. the one of another "
+                                       "expert, made with dizco data dizco --expert NAME --out DIR")
     parser.add_argument("--run-dir", help="checkpoints (default: runs/<layout>/<model>; a run with another "
                                           "config needs its own)")
     args = parser.parse_args(argv)
@@ -61,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
         cfg = replace(cfg, num_partners=max(e.partner_id for e in training_population(args.layout)) + 1,
                       path_planes=args.path_planes)
     history = getattr(cfg, "history", 0)
-    train_set, _ = held_out_split(args.layout, cfg.horizon, history)
+    train_set, _ = held_out_split(args.layout, cfg.horizon, history, args.data)
     command = shlex.join(["python", "-m", "dizco_agent.train_models", *(sys.argv[1:] if argv is None else argv)])
     run_dir = Path(args.run_dir) if args.run_dir else Path("runs") / args.layout / args.model
     model = train(args.model, cfg, train_set, run_dir,

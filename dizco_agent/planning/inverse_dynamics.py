@@ -13,7 +13,8 @@ best for the most partner actions (robust to what the partner really does), then
 (the candidate plan's own action at that step) and it is among the tied ones, it wins: the
 imagined frame cannot tell them apart, and the plan is the better guess than "do less".
 ``margin`` widens that: the prior wins while its successor is at most ``margin`` cells worse
-than the best one (a world model that blurs a move into "stay" costs a few cells; 0 = ties only).
+than the best one (a world model that blurs a move into "stay" costs a few cells; 0 = ties only;
+``None``: the prior always wins, and D only picks the partner action that explains the frame).
 
 Seats: the ego may be player 0 or player 1 of the real state; planes are always ego-first
 (``encode_lossless(...)[:, ego_seat]``), and actions are written into the right seat.
@@ -73,11 +74,11 @@ class GroundedPlan:
 class InverseDynamics:
     """D(s, s_hat) and ``ground_plan`` for one layout (``horizon`` sets the urgency plane)."""
 
-    def __init__(self, layout: str | Layout, horizon: int = DEFAULT_HORIZON, margin: int = 0):
-        if margin < 0:
-            raise ValueError(f"margin must be >= 0 cells, got {margin}")
+    def __init__(self, layout: str | Layout, horizon: int = DEFAULT_HORIZON, margin: int | None = 0):
+        if margin is not None and margin < 0:
+            raise ValueError(f"margin must be >= 0 cells or None (always the prior), got {margin}")
         self.layout = load_layout(layout) if isinstance(layout, str) else layout
-        self.horizon, self.margin = int(horizon), int(margin)
+        self.horizon, self.margin = int(horizon), (None if margin is None else int(margin))
         self._rows = np.zeros(len(JOINT), np.int64)
 
     def successors(self, state: EngineState, ego_seat: int) -> Successors:
@@ -117,9 +118,9 @@ class InverseDynamics:
     __call__ = infer
 
     @staticmethod
-    def _pick_ego(dist: np.ndarray, prior: int | None = None, margin: int = 0) -> int:
+    def _pick_ego(dist: np.ndarray, prior: int | None = None, margin: int | None = 0) -> int:
         best = dist.min(axis=1)                                  # (6,) best over partner actions
-        if prior is not None and best[int(prior)] <= best.min() + margin:
+        if prior is not None and (margin is None or best[int(prior)] <= best.min() + margin):
             return int(prior)
         tied = np.flatnonzero(best == best.min())
         if tied.size == 1:

@@ -169,5 +169,8 @@ def test_a_tie_goes_to_the_plans_own_action_when_given():
     assert InverseDynamics._pick_ego(dist, prior=int(Action.INTERACT)) == int(Action.INTERACT)
     assert InverseDynamics._pick_ego(dist, prior=int(Action.NORTH)) == int(Action.STAY)   # not tied: ignored
     assert InverseDynamics._pick_ego(dist, prior=int(Action.NORTH), margin=1) == int(Action.NORTH)
+    dist[int(Action.EAST)] = 20         # far worse than the best, yet margin None keeps the plan
+    assert InverseDynamics._pick_ego(dist, prior=int(Action.EAST), margin=None) == int(Action.EAST)
+    assert InverseDynamics._pick_ego(dist, margin=None) == int(Action.STAY)            # no prior: argmin
     with pytest.raises(ValueError, match="margin"):
         InverseDynamics("counter_circuit", margin=-1)

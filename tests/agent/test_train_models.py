@@ -55,3 +55,18 @@ def test_path_planes_world_model_trains_in_its_own_run_dir(workspace):
     assert '"path_planes": true' in meta and "--path-planes" in meta
     with pytest.raises(SystemExit):
         train_models.main(["--model", "proposer", "--path-planes"])
+
+
+def test_proposer_trains_on_another_experts_dataset(workspace):
+    cfg = DataConfig(expert="scripted_dish_runner", episodes_per_partner=2, episodes_per_shard=2, horizon=60)
+    other = workspace / "runs" / "counter_circuit" / "data_dish_runner"
+    generate(cfg, out=other, partners=PARTNERS, progress=False)
+    args = ["--layout", "counter_circuit", "--model", "proposer", "--steps", "2", "--run-dir", "runs/p_dish"]
+    assert train_models.main(args + ["--data", str(other)]) == 0
+    meta = (workspace / "ckpt" / "counter_circuit" / "proposer.json").read_text()
+    assert f"--data {other}" in meta                                  # the command names its dataset
+    with pytest.raises(FileNotFoundError, match="--out"):
+        train_models.main(args + ["--data", str(workspace / "runs" / "nowhere")])
+    with pytest.raises(ValueError, match="not 'multi_strategy'"):     # a folder of the wrong layout
+        train_models.main(["--layout", "multi_strategy", "--model", "proposer", "--steps", "1",
+                           "--data", str(other), "--run-dir", "runs/p_ms"])
