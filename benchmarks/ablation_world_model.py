@@ -30,15 +30,17 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from dizco_agent.config import PlannerConfig
+from dizco_agent.config import DYNAMIC_CHANNELS, PlannerConfig
 from dizco_agent.dataset import WindowDataset, dynamic_planes
 from dizco_agent.planning.inverse_dynamics import InverseDynamics
 from dizco_envs.overcooked.constants import NUM_ACTIONS, Action
 from dizco_envs.overcooked.decode import decode_lossless
+from dizco_envs.overcooked.lossless import CHANNELS
 
 from .ablation_common import Models, add_common, new_figure, save_figure
 
 REPORT_STEPS = (1, 2, 4, 8, 16, 32)
+EGO_LOC = DYNAMIC_CHANNELS.index(CHANNELS.index("player_i_loc"))   # in the generated (dynamic) planes
 
 
 def add_world_model(p: argparse.ArgumentParser) -> None:
@@ -118,9 +120,9 @@ def accuracy(imagine: Imagine, data: WindowDataset, idx: np.ndarray, samples: in
         s0 = dynamic_planes(b["state"])[:, None]
         still.append((s0 != b["future"]).reshape(*b["future"].shape[:2], -1).sum(axis=2))
         # The ego's own location after the first action: set by that action unless the partner
-        # is in the way, so it shows how far the model follows the plan (channel 0 = player_i_loc).
-        ego_moved.append((truth[:, 0, 0] != rep(s0)[:, 0, 0]).any(axis=(1, 2)))
-        ego_wrong.append((pred[:, 0, 0] != truth[:, 0, 0]).any(axis=(1, 2)))
+        # is in the way, so it shows how far the model follows the plan.
+        ego_moved.append((truth[:, 0, EGO_LOC] != rep(s0)[:, 0, EGO_LOC]).any(axis=(1, 2)))
+        ego_wrong.append((pred[:, 0, EGO_LOC] != truth[:, 0, EGO_LOC]).any(axis=(1, 2)))
     moved, ego_bad = np.concatenate(ego_moved), np.concatenate(ego_wrong)
     wrong_a, still_a = np.concatenate(wrong).astype(float), np.concatenate(still).astype(float)
     return {"steps": list(range(1, wrong_a.shape[1] + 1)), "windows": int(len(idx)), "samples_per_window": samples,

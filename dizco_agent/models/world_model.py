@@ -47,7 +47,7 @@ from dizco_envs.overcooked.lossless import NUM_CHANNELS, base_planes
 from .diffusion import EDM, Condition, drop_ids, guided, sample
 from .grid_net import GridNet
 from .nets import as_tensor, NoiseEmbedding, Normalizer, StateEncoder
-from .plan_path import plan_path_planes, walkable
+from .plan_path import ego_moves, plan_path_planes
 
 NULL_ACTION = NUM_ACTIONS      # the learned "no plan given" action id
 GUIDED_CONDITIONS = ("actions", "partner")
@@ -77,7 +77,7 @@ class WorldModel(nn.Module):
         in_ch = cfg.horizon * len(self.dynamic) + NUM_CHANNELS + cfg.horizon * cfg.action_embed
         if cfg.path_planes:                                              # + the plan's ego path
             in_ch += cfg.horizon
-            self.register_buffer("floor", walkable(static), persistent=False)
+            self.register_buffer("moves", ego_moves(layout), persistent=False)
         self.grid_net = GridNet(in_ch, cfg.horizon * len(self.dynamic), cfg.cond_dim, cfg.hidden_channels,
                                 cfg.blocks)
         self.input_gain = nn.Linear(cfg.cond_dim, len(self.dynamic))     # starts at 0: plain EDM
@@ -149,7 +149,7 @@ class WorldModel(nn.Module):
         cond = {"ctx": state_embedding + self.partner_embed(partner), "act": self.action_embed(actions),
                 "planes": planes}
         if self.cfg.path_planes:
-            cond["path"] = plan_path_planes(as_tensor(state, torch.float32, dev), actions, self.floor)
+            cond["path"] = plan_path_planes(as_tensor(state, torch.float32, dev), actions, self.moves)
         return Condition(cond)
 
     def net(self, x_in: Tensor, c_noise: Tensor, cond: Condition) -> Tensor:

@@ -8,10 +8,10 @@ import pytest
 import torch
 
 from dizco_agent.config import WorldModelConfig
-from dizco_agent.models.plan_path import plan_path_planes, walkable
+from dizco_agent.models.plan_path import ego_moves, plan_path_planes
 from dizco_agent.models.world_model import NULL_ACTION, WorldModel
 from dizco_envs.overcooked.constants import DIRECTION_DELTAS
-from dizco_envs.overcooked.lossless import base_planes, encode_lossless
+from dizco_envs.overcooked.lossless import encode_lossless
 from tests.agent.test_planning import LAYOUTS, rollout
 
 H = 16
@@ -20,13 +20,13 @@ H = 16
 @pytest.mark.parametrize("layout", LAYOUTS)
 def test_path_follows_the_engine_until_the_partner_is_in_the_way(layout):
     lay, states, actions, _ = rollout(layout, kitchens=8, steps=120, seed=3, noise=0.3)
-    floor = walkable(torch.from_numpy(base_planes(lay).reshape(lay.width, lay.height, -1).copy()))
+    moves = ego_moves(lay)
     checked = blocked = 0
     for t in range(0, 120 - H, 13):
         for seat in range(2):
             state = torch.from_numpy(encode_lossless(lay, states[t], 400)[:, seat])
             plan = torch.from_numpy(actions[t:t + H, :, seat].T.astype(np.int64))
-            path = plan_path_planes(state, plan, floor).numpy()                 # (B, H, W, Hg)
+            path = plan_path_planes(state, plan, moves).numpy()                 # (B, H, W, Hg)
             assert (path.sum(axis=(2, 3)) == 1).all()
             for b in range(path.shape[0]):
                 for k in range(H):
