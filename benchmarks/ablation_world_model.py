@@ -52,19 +52,24 @@ def add_world_model(p: argparse.ArgumentParser) -> None:
     p.add_argument("--guidance", type=float, default=PlannerConfig().world_guidance, help="CFG weight")
     p.add_argument("--sampler-steps", type=int, default=PlannerConfig().sampler.steps)
     p.add_argument("--partner-condition", choices=("true", "dropped"), default="true")
-    p.add_argument("--data", type=Path,
-                   help="use every window of this shard folder instead of the held-out split (smoke tests only)")
+    source = p.add_mutually_exclusive_group()
+    source.add_argument("--data", type=Path,
+                        help="use every window of this shard folder instead of the held-out split (smoke tests only)")
+    source.add_argument("--held-out-of", type=Path, metavar="DIR",
+                        help="the held-out split of this dataset instead of runs/<layout>/data (e.g. the data of "
+                             "another expert, made with dizco data dizco --expert NAME --out DIR)")
 
 
 def load_windows(args: argparse.Namespace, horizon: int) -> tuple[WindowDataset, str]:
     if args.data is not None:
         return WindowDataset(args.data, horizon=horizon, history=0), f"all episodes of {args.data.name}/ (--data)"
     from dizco_agent.train_models import HELD_OUT_FRAC, held_out_split
+    folder = args.held_out_of if args.held_out_of is not None else Path("runs") / args.layout / "data"
     try:
-        _, held = held_out_split(args.layout, horizon, 0)
-    except FileNotFoundError as e:
+        _, held = held_out_split(args.layout, horizon, 0, data=folder)
+    except (FileNotFoundError, ValueError) as e:
         raise SystemExit(f"error: {e}") from None
-    return held, f"held-out split of runs/{args.layout}/data ({HELD_OUT_FRAC:.0%} of episodes per partner, seed 0)"
+    return held, f"held-out split of {folder.as_posix()} ({HELD_OUT_FRAC:.0%} of episodes per partner, seed 0)"
 
 
 def pick_windows(data: WindowDataset, n: int, seed: int) -> np.ndarray:

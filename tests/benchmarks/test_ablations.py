@@ -142,6 +142,16 @@ def test_world_model(tmp_path, capsys, shards):
     assert "| conditioning first action |" in printed
 
 
+def test_world_model_held_out_of_another_dataset(tmp_path, capsys, shards):
+    doc, _ = _run("world_model", TINY + ["--held-out-of", str(shards), "--windows", "1", "--control-windows", "1",
+                                         "--sampler-steps", "2"], tmp_path, capsys)
+    assert doc["data"].startswith("held-out split of") and shards.name in doc["data"]
+    assert doc["episodes_in_data"] == 2            # one of the two episodes of each partner
+    with pytest.raises(SystemExit, match="not 'multi_strategy'"):
+        ablations.main(["world_model", *TINY, "--layout", "multi_strategy", "--held-out-of", str(shards),
+                        "--json", str(tmp_path / "x.json"), "--png", str(tmp_path / "x.png")])
+
+
 def test_world_model_needs_the_dataset(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)        # no runs/<layout>/data here
     with pytest.raises(SystemExit, match="dizco data dizco"):
