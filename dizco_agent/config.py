@@ -28,8 +28,8 @@ DYNAMIC_CHANNELS: tuple[int, ...] = tuple(c for c in range(NUM_CHANNELS) if not 
 class DataConfig:
     layout: str = "counter_circuit"
     # The cooperator whose seat is the ego: any shipped policy but the held-out ones. "expert" (the
-    # PPO best response to the population) made the world models' data; the shipped proposers
-    # learn from the scripted player that plays best with the training population (README).
+    # PPO best response to the population) made the first data; the shipped world models and
+    # proposers learn from the scripted player that plays best with the training population (README).
     expert: str = "expert"
     episodes_per_partner: int = 40     # 400-step episodes of the expert with each training partner
     episodes_per_shard: int = 20
@@ -131,11 +131,12 @@ class PlannerConfig:
     reward_shaping: float = 1.0
     # Inverse dynamics keeps the plan's own action while its successor is within this many cells
     # of the best match (0 = the paper's pure argmin; None = always the plan's action: D then only
-    # infers the partner's actions along the imagined frames). With the shipped world model
-    # (trained on the PPO expert's data) D overrides good proposer actions with the moves of a
-    # blurred imagined frame. Picked with the training partner bc_train (8 episodes per seat, the
-    # scripted-expert proposer): counter circuit 35.0 at 3, 77.5 at None; multi-strategy 23.8 and
-    # 66.2 (earlier proposer, 4 per seat: 2.5 at 0, 7.5 at 3, 10 at None).
+    # infers the partner's actions along the imagined frames). With the world models trained on the
+    # PPO expert's data D overrode good proposer actions with the moves of a blurred imagined frame.
+    # Picked with the training partner bc_train (8 episodes per seat, the 8000 / 6000-step
+    # scripted-expert proposers): counter circuit 35.0 at 3, 77.5 at None; multi-strategy 23.8 and
+    # 66.2 (earlier proposer, 4 per seat: 2.5 at 0, 7.5 at 3, 10 at None). The multi-strategy world
+    # model trained on the scripted expert's data narrowed the gap (61.2 at 3, 66.2 at None).
     grounding_margin: int | None = None
     proposer_guidance: float = 1.5     # CFG weight on the reward-to-go condition
     world_guidance: float = 1.0        # CFG weight on the action / partner conditions
