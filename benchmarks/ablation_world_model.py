@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from dizco_agent.config import DYNAMIC_CHANNELS, PlannerConfig
-from dizco_agent.dataset import WindowDataset, dynamic_planes
+from dizco_agent.dataset import WindowDataset, default_data_dir, dynamic_planes
 from dizco_agent.planning.inverse_dynamics import InverseDynamics
 from dizco_envs.overcooked.constants import NUM_ACTIONS, Action
 from dizco_envs.overcooked.decode import decode_lossless
@@ -64,7 +64,7 @@ def load_windows(args: argparse.Namespace, horizon: int) -> tuple[WindowDataset,
     if args.data is not None:
         return WindowDataset(args.data, horizon=horizon, history=0), f"all episodes of {args.data.name}/ (--data)"
     from dizco_agent.train_models import HELD_OUT_FRAC, held_out_split
-    folder = args.held_out_of if args.held_out_of is not None else Path("runs") / args.layout / "data"
+    folder = args.held_out_of if args.held_out_of is not None else default_data_dir(args.layout)
     try:
         _, held = held_out_split(args.layout, horizon, 0, data=folder)
     except (FileNotFoundError, ValueError) as e:

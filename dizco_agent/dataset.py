@@ -44,6 +44,13 @@ from dizco_envs.overcooked.lossless import NUM_CHANNELS, STATIC, base_planes
 from .config import DYNAMIC_CHANNELS, DataConfig
 
 RUNS = Path("runs")
+
+
+def default_data_dir(layout: str) -> Path:
+    """Where ``dizco data dizco --layout L`` writes without ``--out``, and where training looks."""
+    return RUNS / layout / "data"
+
+
 NUM_DYNAMIC = len(DYNAMIC_CHANNELS)
 _DYN = np.array(DYNAMIC_CHANNELS)
 PAD_ACTION = int(Action.STAY)     # ego action reported past an episode end (masked out)
@@ -214,7 +221,7 @@ def generate(cfg: DataConfig, out: str | Path | None = None, partners: Sequence 
     """
     from tqdm import tqdm
 
-    folder = Path(out) if out is not None else RUNS / cfg.layout / "data"
+    folder = Path(out) if out is not None else default_data_dir(cfg.layout)
     entries = _resolve_partners(cfg.layout, partners)
     _check_config(folder, cfg, entries)
     ranges = _shard_ranges(cfg)

@@ -23,7 +23,7 @@ import torch
 from baselines.registry import training_population
 
 from .config import ProposerConfig, WorldModelConfig
-from .dataset import WindowDataset
+from .dataset import WindowDataset, default_data_dir
 from .policy import CHECKPOINTS
 from .train import TrainConfig, export_model, train
 
@@ -34,7 +34,7 @@ CONFIGS = {"world_model": WorldModelConfig, "proposer": ProposerConfig}
 def held_out_split(layout: str, horizon: int, history: int,
                    data: str | Path | None = None) -> tuple[WindowDataset, WindowDataset]:
     """(train, held-out) windows of ``data`` (default ``runs/<layout>/data``), split by episode."""
-    data = Path(data) if data is not None else Path("runs") / layout / "data"
+    data = Path(data) if data is not None else default_data_dir(layout)
     if not data.is_dir():
         raise FileNotFoundError(f"no dataset in {data}; make it with: dizco data dizco --layout {layout}"
                                 + ("" if data.name == "data" else f" --out {data}"))
