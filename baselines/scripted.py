@@ -197,6 +197,20 @@ class ScriptedPolicy(PolicyBase):
         self._memory.step[rows] += 1
         return out
 
+    def overridden(self, actions: np.ndarray, rows: np.ndarray) -> None:
+        """In ``rows`` another controller played ``actions`` instead of this policy's last ones.
+
+        Why: an expert that labels the states a learner visits (DAgger) plans every kitchen but
+        acts in few; its collision check must judge the move that was made, or each overridden
+        step would look like a collision and the next label would be a random step aside.
+        """
+        if self._memory is None:
+            return
+        mem, lay = self._memory, self.layout
+        for b, a in zip(np.asarray(rows, np.int64), np.asarray(actions, np.int64)):
+            cell = int(mem.last_pos[b])
+            mem.last_moved[b] = a < STAY and lay.move_table[cell, a] != cell
+
     # -- one kitchen ---------------------------------------------------------------------------
 
     def _act_row(self, s: EngineState, b: int) -> int:

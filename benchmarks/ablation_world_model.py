@@ -31,7 +31,8 @@ import numpy as np
 import torch
 
 from dizco_agent.config import DYNAMIC_CHANNELS, PlannerConfig
-from dizco_agent.dataset import WindowDataset, default_data_dir, dynamic_planes
+from dizco_agent.dataset import default_data_dir, dynamic_planes
+from dizco_agent.windows import WindowDataset
 from dizco_agent.planning.inverse_dynamics import InverseDynamics
 from dizco_envs.overcooked.constants import NUM_ACTIONS, Action
 from dizco_envs.overcooked.decode import decode_lossless

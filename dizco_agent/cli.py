@@ -2,6 +2,7 @@
 
     dizco data human                         convert the 2019 human trials (shipped already)
     dizco data dizco --layout L              roll out the expert with every training partner
+    dizco data dagger --layout L --out DIR   the proposer drives, the expert takes over (DAgger)
     dizco train family F --layout L          a PPO family: selfplay, fcp, ppo_bc, mep, comedi, expert
     dizco train bc --all                     the BC policies and the held-out human proxy
     dizco train manifest --layout L          (re)write the training-population manifest
@@ -28,6 +29,11 @@ def _human(rest: list[str]) -> int:
 def _dizco_data(rest: list[str]) -> int:
     from dizco_agent import dataset
     return dataset.main(rest)
+
+
+def _dagger(rest: list[str]) -> int:
+    from dizco_agent import dagger
+    return dagger.main(rest)
 
 
 def _family(rest: list[str]) -> int:
@@ -66,7 +72,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 
 COMMANDS: dict[str, dict[str, Callable[[list[str]], int]]] = {
-    "data": {"human": _human, "dizco": _dizco_data},
+    "data": {"human": _human, "dizco": _dizco_data, "dagger": _dagger},
     "train": {"family": _family, "bc": _bc, "manifest": _manifest, "models": _models},
 }
 

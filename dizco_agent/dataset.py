@@ -19,14 +19,17 @@ static map channels are the layout's and are restored on load; values are small 
 - ``partner_action`` (E, T) uint8   the partner's action at t
 - ``reward``         (E, T) int16   team reward of the transition s_t -> s_{t+1}
 - ``timestep``       (E, T+1) int16
+- ``ego_expert``     (E, T) bool    DAgger data only: the expert chose the ego action (else the learner)
+- ``ego_label``      (E, T) uint8   DAgger data only: the expert's action at s_t (NO_LABEL: none)
 - ``partner_id``     (E,) int16;  ``ego_seat`` (E,) uint8;  ``episode`` (E,) int32 (index within the partner)
 - ``meta``           JSON string: layout, expert, partner name, horizon, channel order
 
-``WindowDataset`` serves training windows from shards and needs no torch.
+``dizco_agent.windows.WindowDataset`` serves training windows from shards.
 """
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import os
 import sys
@@ -38,7 +41,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from dizco_envs.overcooked.constants import Action
-from dizco_envs.overcooked.layouts import Layout, load_layout
+from dizco_envs.overcooked.layouts import Layout
 from dizco_envs.overcooked.lossless import NUM_CHANNELS, STATIC, base_planes
 
 from .config import DYNAMIC_CHANNELS, DataConfig
@@ -54,6 +57,7 @@ def default_data_dir(layout: str) -> Path:
 NUM_DYNAMIC = len(DYNAMIC_CHANNELS)
 _DYN = np.array(DYNAMIC_CHANNELS)
 PAD_ACTION = int(Action.STAY)     # ego action reported past an episode end (masked out)
+NO_LABEL = 255                    # ``ego_label`` of a step the expert did not label
 
 
 # -- plane formats --------------------------------------------------------------------------
@@ -93,10 +97,14 @@ def _check_not_held_out(name: str, policy=None) -> None:
 
 
 def rollout_partner(cfg: DataConfig, partner_name: str, partner_id: int,
-                    on_step: Callable[[int], None] | None = None) -> dict[str, np.ndarray]:
+                    on_step: Callable[[int], None] | None = None, learner=None) -> dict[str, np.ndarray]:
     """Every episode of the expert with one partner, in one batched env; arrays as in a shard.
 
     ``on_step(n)`` is called after each batched step with the number of env steps taken.
+    ``learner`` (DAgger, ``dizco_agent.dagger.ProposerLearner``) takes the ego seat on the steps it
+    chooses; the shard then records ``ego_expert`` (E, T) bool, True where the expert acted, and
+    ``ego_label`` (E, T), the expert's action at each state it labelled: the steps it played, or
+    (``learner.labels_every_step``) every step, the expert planning each state the learner met.
     """
     from baselines import registry
     from dizco_envs.overcooked.observations import ObsType, encode
@@ -121,6 +129,12 @@ def rollout_partner(cfg: DataConfig, partner_name: str, partner_id: int,
     ego_a, partner_a = np.empty((n, t_max), np.uint8), np.empty((n, t_max), np.uint8)
     reward = np.empty((n, t_max), np.int16)
     joint = np.empty((n, 2), np.int64)
+    ego_expert = np.ones((n, t_max), bool)
+    ego_label = np.full((n, t_max), NO_LABEL, np.uint8)
+    if learner is not None:
+        learner.begin(n, seed=base_seed + 2)
+    # A scripted expert plans only the kitchens it plays (its per-kitchen memory stays its own).
+    plans_some = "only" in inspect.signature(expert.act_batch).parameters
 
     def record(t: int, lossless: np.ndarray) -> None:
         ego_view = lossless[rows, seat]
@@ -133,7 +147,18 @@ def rollout_partner(cfg: DataConfig, partner_name: str, partner_id: int,
         for policy in (expert, partner):
             if policy.obs_type not in views:
                 views[policy.obs_type] = encode(lay, vec.state, policy.obs_type, t_max)
-        a_e = expert.act_batch(views[expert.obs_type][rows, seat])
+        if learner is None:
+            a_e = expert.act_batch(views[expert.obs_type][rows, seat])
+        else:
+            a_l, played = learner.step(obs[rows, seat])
+            shadow = learner.labels_every_step       # the expert labels every state, played or not
+            only = {"only": np.flatnonzero(~played)} if plans_some and not shadow else {}
+            a_x = expert.act_batch(views[expert.obs_type][rows, seat], **only)
+            if shadow and hasattr(expert, "overridden"):
+                expert.overridden(a_l[played], np.flatnonzero(played))
+            a_e = np.where(played, a_l, a_x)
+            ego_expert[:, t] = ~played
+            ego_label[:, t] = np.where(played & (not shadow), NO_LABEL, a_x)
         a_p = partner.act_batch(views[partner.obs_type][rows, 1 - seat])
         joint[rows, seat], joint[rows, 1 - seat] = a_e, a_p
         ego_a[:, t], partner_a[:, t] = a_e, a_p
@@ -144,11 +169,13 @@ def rollout_partner(cfg: DataConfig, partner_name: str, partner_id: int,
             assert done.all()
             record(t_max, infos["final_obs"])
     meta = {"layout": cfg.layout, "expert": cfg.expert, "partner": partner_name, "horizon": t_max,
-            "dynamic_channels": list(DYNAMIC_CHANNELS), "config": asdict(cfg)}
+            "dynamic_channels": list(DYNAMIC_CHANNELS), "config": asdict(cfg),
+            "learner": None if learner is None else learner.describe()}
     return {"planes": planes, "ego_action": ego_a, "partner_action": partner_a, "reward": reward,
             "timestep": np.broadcast_to(np.arange(t_max + 1, dtype=np.int16), (n, t_max + 1)).copy(),
             "partner_id": np.full(n, partner_id, np.int16), "ego_seat": seat.astype(np.uint8),
-            "episode": rows.astype(np.int32), "meta": np.array(json.dumps(meta))}
+            "episode": rows.astype(np.int32), "meta": np.array(json.dumps(meta)),
+            **({} if learner is None else {"ego_expert": ego_expert, "ego_label": ego_label})}
 
 
 def _write_atomic(path: Path, data: dict[str, np.ndarray] | str) -> None:
@@ -214,10 +241,11 @@ def summarize(folder: Path, entries) -> dict:
 
 
 def generate(cfg: DataConfig, out: str | Path | None = None, partners: Sequence | None = None,
-             progress: bool = True) -> dict:
+             progress: bool = True, learner=None) -> dict:
     """Write every missing shard and the summary; returns the summary (also ``summary.json``).
 
-    ``partners`` overrides the manifest (names or ``PartnerEntry``s) for smoke runs and tests.
+    ``partners`` overrides the manifest (names or ``PartnerEntry``s) for smoke runs and tests;
+    ``learner`` shares the ego seat with the expert (``rollout_partner``; DAgger data).
     """
     from tqdm import tqdm
 
@@ -232,7 +260,7 @@ def generate(cfg: DataConfig, out: str | Path | None = None, partners: Sequence 
                disable=not progress, desc=f"data {cfg.layout}")
     for name, pid in todo:
         bar.set_postfix_str(name)
-        arrays = rollout_partner(cfg, name, pid, on_step=bar.update)
+        arrays = rollout_partner(cfg, name, pid, on_step=bar.update, learner=learner)
         for k, (a, b) in enumerate(ranges):
             path = folder / shard_name(pid, k)
             if not path.exists():
@@ -279,127 +307,6 @@ def main(argv: list[str] | None = None) -> int:
     summary = generate(cfg, out=args.out, partners=partners, progress=not args.no_progress)
     print(format_summary(summary))
     return 0
-
-
-# -- training windows -----------------------------------------------------------------------
-
-class WindowDataset:
-    """Training windows (s_t, s_{t-N..t}, s_{t+1..t+H}, a_t..a_{t+H-1}, partner, reward-to-go).
-
-    Windows start at every step t of every episode. A window never crosses an episode end:
-    with ``pad_end`` (default) steps past the end repeat the final state s_T, the ego actions
-    there are STAY and ``mask`` (H,) is False for them; with ``pad_end=False`` windows that
-    would cross the end are skipped (the last H steps of an episode start no window).
-    History before the episode start repeats s_0. All shards are held in memory (uint8).
-
-    ``__getitem__`` returns numpy arrays: ``state`` (W, H, 26) float32, ``history``
-    (N+1, W, H, 26), ``future`` (H, 20, W, H), ``ego_actions`` (H,) int64, ``mask`` (H,) bool,
-    ``rewards`` (H,) float32 (team reward of each future transition), ``partner_id`` int,
-    ``rtg`` float (team reward from t to the episode end), ``timestep`` int.
-    ``batch(indices)`` returns the same keys stacked, built in one vectorized pass.
-    """
-
-    def __init__(self, shards: Sequence[str | Path] | str | Path, horizon: int = 32, history: int = 4,
-                 pad_end: bool = True, _arrays: dict | None = None):
-        self.horizon, self.history, self.pad_end = int(horizon), int(history), bool(pad_end)
-        self._arrays = _arrays if _arrays is not None else self._load(shards)
-        self.layout = load_layout(self._arrays["layout"])
-        self.num_steps = self._arrays["reward"].shape[1]
-        starts = self.num_steps if pad_end else self.num_steps - self.horizon + 1   # window starts per episode
-        if starts <= 0:
-            raise ValueError(f"episodes of {self.num_steps} steps are shorter than the horizon {self.horizon}")
-        self._ep = np.repeat(np.arange(self.num_episodes), starts)
-        self._t = np.tile(np.arange(starts), self.num_episodes)
-
-    @staticmethod
-    def _load(shards) -> dict:
-        if isinstance(shards, (str, Path)):
-            p = Path(shards)
-            shards = sorted(p.glob("p*_s*.npz")) if p.is_dir() else [p]
-        if not shards:
-            raise ValueError("no shards given")
-        parts: dict[str, list] = {k: [] for k in ("planes", "ego_action", "reward", "partner_id", "ego_seat")}
-        layout = None
-        for path in shards:
-            with np.load(path) as z:
-                meta = json.loads(str(z["meta"]))
-                if layout is not None and meta["layout"] != layout:
-                    raise ValueError(f"shard {path} is of layout {meta['layout']!r}, not {layout!r}")
-                if tuple(meta["dynamic_channels"]) != DYNAMIC_CHANNELS:
-                    raise ValueError(f"shard {path} stores another channel order")
-                layout = meta["layout"]
-                for k in parts:
-                    parts[k].append(z[k])
-        arrays = {k: np.concatenate(v) for k, v in parts.items()}
-        reward = arrays["reward"].astype(np.float32)
-        arrays["rtg"] = np.cumsum(reward[:, ::-1], axis=1)[:, ::-1].copy()   # sum of reward[t:]
-        arrays["layout"] = layout
-        return arrays
-
-    @property
-    def num_episodes(self) -> int:
-        return self._arrays["reward"].shape[0]
-
-    @property
-    def partner_ids(self) -> np.ndarray:
-        """(E,) partner id of each episode."""
-        return self._arrays["partner_id"].astype(np.int64)
-
-    def __len__(self) -> int:
-        return self._ep.size
-
-    def __getitem__(self, i: int) -> dict:
-        if not -len(self) <= i < len(self):
-            raise IndexError(i)
-        out = self.batch(np.array([i % len(self)]))
-        return {k: (v[0].item() if v.ndim == 1 and k in ("partner_id", "rtg", "timestep") else v[0])
-                for k, v in out.items()}
-
-    def batch(self, indices: np.ndarray) -> dict[str, np.ndarray]:
-        a, lay = self._arrays, self.layout
-        idx = np.asarray(indices, np.int64)
-        e, t = self._ep[idx][:, None], self._t[idx][:, None]
-        last = self.num_steps                                              # index of s_T
-        hist_t = np.maximum(t - self.history + np.arange(self.history + 1), 0)
-        k = np.arange(self.horizon)
-        fut_t = np.minimum(t + 1 + k, last)
-        act_t = t + k
-        mask = act_t < last
-        act_t = np.minimum(act_t, last - 1)
-        history = full_planes(lay, a["planes"][e, hist_t])
-        return {
-            "state": history[:, -1].copy(),
-            "history": history,
-            "future": a["planes"][e, fut_t].astype(np.float32),
-            "ego_actions": np.where(mask, a["ego_action"][e, act_t], PAD_ACTION).astype(np.int64),
-            "mask": mask,
-            "rewards": np.where(mask, a["reward"][e, act_t], 0).astype(np.float32),
-            "partner_id": a["partner_id"][e[:, 0]].astype(np.int64),
-            "rtg": a["rtg"][e[:, 0], t[:, 0]].astype(np.float32),
-            "timestep": t[:, 0].copy(),
-        }
-
-    def subset(self, episodes: np.ndarray) -> "WindowDataset":
-        """A dataset over the given episodes only (arrays are copied, the rest shared)."""
-        ep = np.asarray(episodes, np.int64)
-        arrays = {k: (v[ep] if isinstance(v, np.ndarray) else v) for k, v in self._arrays.items()}
-        return WindowDataset(None, self.horizon, self.history, self.pad_end, _arrays=arrays)
-
-    def split(self, held_out_frac: float = 0.1, seed: int = 0) -> tuple["WindowDataset", "WindowDataset"]:
-        """(train, held-out) by whole episodes, the fraction taken within each partner (seeded)."""
-        if not 0 <= held_out_frac < 1:
-            raise ValueError(f"held_out_frac must be in [0, 1), got {held_out_frac}")
-        rng = np.random.default_rng(seed)
-        held = []
-        for pid in np.unique(self.partner_ids):
-            eps = np.flatnonzero(self.partner_ids == pid)
-            n = int(round(held_out_frac * eps.size))
-            if held_out_frac > 0 and eps.size > 1:
-                n = min(max(n, 1), eps.size - 1)
-            held.extend(rng.permutation(eps)[:n])
-        held_mask = np.zeros(self.num_episodes, bool)
-        held_mask[held] = True
-        return self.subset(np.flatnonzero(~held_mask)), self.subset(np.flatnonzero(held_mask))
 
 
 if __name__ == "__main__":

@@ -161,8 +161,13 @@ def _plot_losses(path: Path, losses: list[list[float]], title: str) -> None:
 
 
 def train(kind: str, model_cfg: ModelConfig, dataset, run_dir: str | Path, loop: TrainConfig = TrainConfig(),
-          command: str | None = None) -> nn.Module:
-    """Train (or resume) a model in ``run_dir``; returns the EMA model in eval mode."""
+          command: str | None = None, init: str | Path | None = None) -> nn.Module:
+    """Train (or resume) a model in ``run_dir``; returns the EMA model in eval mode.
+
+    ``init``: an exported model (stem) whose weights and normaliser a new run starts from (e.g.
+    DAgger rounds fine-tune the previous proposer); its config must equal ``model_cfg`` but for
+    ``train_steps``. A resumed run ignores it (the checkpoint holds the weights).
+    """
     run_dir = Path(run_dir)
     command = shlex.join(sys.argv) if command is None else command
     device = torch.device("cuda" if loop.device == "auto" and torch.cuda.is_available() else
@@ -190,6 +195,13 @@ def train(kind: str, model_cfg: ModelConfig, dataset, run_dir: str | Path, loop:
         ema.load_state_dict({k[4:]: v for k, v in tensors.items() if k.startswith("ema.")})
         opt.load_state_dict(torch.load(ckpt.with_suffix(".pt"), map_location=device, weights_only=True))
         start, losses, wall = meta["step"], meta["losses"], meta.get("wall_seconds", 0.0)
+    elif init is not None:
+        start_from, _ = load_model(init, kind=kind, layout=model_cfg.layout, device=str(device))
+        if dataclasses.replace(start_from.cfg, train_steps=model_cfg.train_steps) != model_cfg:
+            raise CheckpointError(f"--init model {Path(init).name!r} has another config ({start_from.cfg}) "
+                                  f"than this run ({model_cfg})")
+        model.load_state_dict(start_from.state_dict())
+        ema.load_state_dict(start_from.state_dict())
     elif hasattr(model, "fit_normalizer"):
         g = torch.Generator().manual_seed(model_cfg.seed)
         idx = torch.randperm(len(dataset), generator=g)[:loop.normalizer_windows]

@@ -23,7 +23,8 @@ import torch
 from baselines.registry import training_population
 
 from .config import ProposerConfig, WorldModelConfig
-from .dataset import WindowDataset, default_data_dir
+from .dataset import default_data_dir
+from .windows import WindowDataset
 from .policy import CHECKPOINTS
 from .train import TrainConfig, export_model, train
 
@@ -31,17 +32,25 @@ HELD_OUT_FRAC = 0.05
 CONFIGS = {"world_model": WorldModelConfig, "proposer": ProposerConfig}
 
 
-def held_out_split(layout: str, horizon: int, history: int,
-                   data: str | Path | None = None) -> tuple[WindowDataset, WindowDataset]:
+def held_out_split(layout: str, horizon: int, history: int, data: str | Path | None = None,
+                   expert_labels: bool = False) -> tuple[WindowDataset, WindowDataset]:
     """(train, held-out) windows of ``data`` (default ``runs/<layout>/data``), split by episode."""
     data = Path(data) if data is not None else default_data_dir(layout)
     if not data.is_dir():
         raise FileNotFoundError(f"no dataset in {data}; make it with: dizco data dizco --layout {layout}"
                                 + ("" if data.name == "data" else f" --out {data}"))
-    windows = WindowDataset(data, horizon=horizon, history=history)
+    windows = WindowDataset(data, horizon=horizon, history=history, expert_labels=expert_labels)
     if windows.layout.name != layout:
         raise ValueError(f"dataset {data} is of layout {windows.layout.name!r}, not {layout!r}")
     return windows.split(HELD_OUT_FRAC, seed=0)
+
+
+def training_windows(layout: str, horizon: int, history: int, folders: list[str] | None,
+                     expert_labels: bool = False) -> WindowDataset:
+    """The train split of each folder (each split on its own, so a folder's held-out episodes stay
+    held out whatever is added beside it), concatenated."""
+    parts = [held_out_split(layout, horizon, history, f, expert_labels)[0] for f in (folders or [None])]
+    return parts[0] if len(parts) == 1 else WindowDataset.concat(parts)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -53,8 +62,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--device", default="cpu", help="cpu, cuda or auto")
     parser.add_argument("--path-planes", action="store_true",
                         help="world model: also give the plan as the ego's dead-reckoned path (models/plan_path.py)")
-    parser.add_argument("--data", help="dataset folder (default runs/<layout>/data); e.g. the one of another "
-                                       "expert, made with dizco data dizco --expert NAME --out DIR")
+    parser.add_argument("--data", nargs="+", help="dataset folder(s) (default runs/<layout>/data); e.g. the one "
+                        "of another expert (dizco data dizco --expert NAME --out DIR) and its DAgger rounds "
+                        "(python -m dizco_agent.dagger)")
+    parser.add_argument("--init", help="start a new run from this exported model's weights (a file stem, e.g. "
+                                       "the previous DAgger round's proposer); same config but --steps")
     parser.add_argument("--run-dir", help="checkpoints (default: runs/<layout>/<model>; a run with another "
                                           "config needs its own)")
     args = parser.parse_args(argv)
@@ -69,11 +81,13 @@ def main(argv: list[str] | None = None) -> int:
         cfg = replace(cfg, num_partners=max(e.partner_id for e in training_population(args.layout)) + 1,
                       path_planes=args.path_planes)
     history = getattr(cfg, "history", 0)
-    train_set, _ = held_out_split(args.layout, cfg.horizon, history, args.data)
+    # The proposer imitates the expert: in DAgger data its targets are the expert's labels.
+    train_set = training_windows(args.layout, cfg.horizon, history, args.data,
+                                 expert_labels=args.model == "proposer")
     command = shlex.join(["python", "-m", "dizco_agent.train_models", *(sys.argv[1:] if argv is None else argv)])
     run_dir = Path(args.run_dir) if args.run_dir else Path("runs") / args.layout / args.model
     model = train(args.model, cfg, train_set, run_dir,
-                  TrainConfig(device=args.device), command=command)
+                  TrainConfig(device=args.device), command=command, init=args.init)
     stem = export_model(model, args.model, CHECKPOINTS / args.layout / args.model, command=command,
                         extra={"config_fields": [f.name for f in fields(cls)]})
     print(f"exported {stem}")

@@ -31,3 +31,13 @@ def test_train_manifest_lists_partners(capsys, tmp_path, monkeypatch):
     assert cli.main(["train", "manifest", "--layout", "counter_circuit"]) == 0
     out = capsys.readouterr().out
     assert "bc_train" in out and "human_proxy" not in out
+
+
+def test_data_dagger_forwards_to_the_dagger_module(capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["data", "dagger", "--help"])
+    out = capsys.readouterr().out
+    assert "--learner-max-steps" in out and "--expert-steps" in out
+    with pytest.raises(SystemExit):
+        cli.main(["data", "dagger", "--layout", "counter_circuit"])   # --out is required
+    assert "--out" in capsys.readouterr().err

@@ -86,14 +86,22 @@ class EDM:
     def sample_sigma(self, batch: int, device: torch.device | str = "cpu") -> Tensor:
         return (torch.randn(batch, device=device) * self.p_std + self.p_mean).exp()
 
-    def loss(self, net: Callable[..., Tensor], x0: Tensor, cond: Condition) -> Tensor:
-        """Scalar training loss for clean samples x0 (B, ...) under conditioning ``cond``."""
+    def loss(self, net: Callable[..., Tensor], x0: Tensor, cond: Condition, weight: Tensor | None = None) -> Tensor:
+        """Scalar training loss for clean samples x0 (B, ...) under conditioning ``cond``.
+
+        ``weight`` (B, ...) broadcastable to x0 (e.g. (B, H, 1) 0/1 for the steps whose target
+        is known): a weighted mean, so unlabelled steps add nothing; None is the plain mean.
+        """
         sigma = self.sample_sigma(x0.shape[0], x0.device)
         c_skip, c_out, c_in, c_noise = self.scalings(sigma)
         c_skip, c_out, c_in = (_expand(s, x0) for s in (c_skip, c_out, c_in))
         x = x0 + torch.randn_like(x0) * _expand(sigma, x0)
         target = (x0 - c_skip * x) / c_out
-        return (net(c_in * x, c_noise, cond).float() - target).pow(2).mean()
+        err = (net(c_in * x, c_noise, cond).float() - target).pow(2)
+        if weight is None:
+            return err.mean()
+        weight = weight.to(err.dtype).expand_as(err)
+        return (err * weight).sum() / weight.sum().clamp_min(1.0)
 
 
 def _expand(s: Tensor, like: Tensor) -> Tensor:

@@ -113,12 +113,22 @@ class ActionProposer(nn.Module):
         hist = self.embed_history(batch["history"].to(dev))
         dropped = drop_mask(actions.shape[0], self.cfg.cond_dropout, dev)
         rtg = self.embed_rtg(batch["rtg"].to(dev), actions.shape[0], dropped)
-        loss = self.edm.loss(self.net, x0, Condition({"hist": hist, "rtg": rtg}))
+        # DAgger windows (dizco_agent.dagger) hold learner steps: only the expert's are targets.
+        labelled = batch.get("label_mask")
+        labelled = None if labelled is None or bool(labelled.all()) else labelled.to(dev).bool()
+        loss = self.edm.loss(self.net, x0, Condition({"hist": hist, "rtg": rtg}),
+                             weight=None if labelled is None else labelled[..., None])
         if self.aux_head is not None:
             k = self.cfg.aux_steps
             logits = self.aux_head(nn.functional.silu(hist)).view(-1, k, NUM_ACTIONS)
-            loss = loss + self.cfg.aux_bc_weight * nn.functional.cross_entropy(
-                logits.reshape(-1, NUM_ACTIONS), actions[:, :k].reshape(-1))
+            ce = nn.functional.cross_entropy(logits.reshape(-1, NUM_ACTIONS), actions[:, :k].reshape(-1),
+                                             reduction="none")
+            if labelled is None:
+                ce = ce.mean()
+            else:
+                w = labelled[:, :k].reshape(-1).float()
+                ce = (ce * w).sum() / w.sum().clamp_min(1.0)
+            loss = loss + self.cfg.aux_bc_weight * ce
         return loss
 
     # ------------------------------------------------------------ sampling

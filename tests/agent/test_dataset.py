@@ -8,8 +8,9 @@ import pytest
 
 from dizco_agent.config import DataConfig
 from dizco_agent.dataset import (
-    PAD_ACTION, WindowDataset, dynamic_planes, full_planes, generate, main, rollout_partner,
+    PAD_ACTION, dynamic_planes, full_planes, generate, main, rollout_partner,
 )
+from dizco_agent.windows import WindowDataset
 from dizco_envs.overcooked import encode_lossless, load_layout, step
 from dizco_envs.overcooked.decode import decode_lossless
 

@@ -127,3 +127,35 @@ def test_cooks_alone_round_a_partner_that_never_moves(layout):
     """The still partner stands on the only cell of a dispenser: the cook must use another one."""
     result = play_pair(layout, _StandStill(), scripted_policy("onion_first", layout), episodes=1, horizon=HORIZON)
     assert result.returns[0] >= 40, result
+
+
+def test_overridden_moves_are_not_taken_for_collisions():
+    """A DAgger expert plans a kitchen another controller plays: told that its move was replaced
+    by STAY, it plans the same move again instead of stepping aside as after a collision."""
+    layout = "counter_circuit"
+    vec = OvercookedVectorEnv(16, layout=layout)
+    vec.reset(seed=0)
+    lay = vec.layout
+    warm = scripted_policy("noisy", layout)
+    for _ in range(6):                      # scattered kitchens a few steps in
+        a = warm.act_batch(encode(lay, vec.state, ObsType.LOSSLESS, HORIZON)[:, 0])
+        vec.step(np.stack([a, np.full(16, int(Action.STAY))], axis=1))
+    obs = encode(lay, vec.state, ObsType.LOSSLESS, HORIZON)[:, 0]
+    cells = vec.state.pos[:, 0]
+
+    def moves(policy: ScriptedPolicy, actions: np.ndarray) -> np.ndarray:
+        return (actions < int(Action.STAY)) & (lay.move_table[cells, np.minimum(actions, 3)] != cells)
+
+    policy = scripted_policy("onion_first", layout)
+    first = policy.act_batch(obs)
+    moved = moves(policy, first)
+    assert moved.sum() >= 3
+    policy.overridden(np.full(16, int(Action.STAY)), np.arange(16))
+    np.testing.assert_array_equal(policy.act_batch(obs)[moved], first[moved])   # same state, same plan
+    aside = []
+    for seed in range(4):                   # without the override the still ego looks collided
+        other = scripted_policy("onion_first", layout)
+        other.seed(seed)
+        start = other.act_batch(obs)
+        aside.append((other.act_batch(obs) != start)[moved].any())
+    assert all(aside)
