@@ -3,9 +3,11 @@
 Why: the paper's "Action Proposal Model Only" row (Fig. 3, section 6.3) measures how much of
 DiZCo's score comes from the proposer itself. The policy samples ONE plan from the recent
 history with the reward-to-go target (the same guidance weight and sampler as inside DiZCo),
-executes its first ``plan_steps`` (H_plan) actions open-loop and then samples again - exactly
-the replanning cadence of the full agent, only the I x J imagined search is left out, so the
-difference between the two rows is the contribution of the world model and the search.
+executes its first ``plan_steps`` (H_plan) actions open-loop and then samples again; only the
+I x J imagined search is left out, so the difference between the two rows is the contribution of
+the world model and the search. Each plays at its own best cadence: loaded with
+``from_pretrained`` the proposer alone re-plans every step (``PROPOSER_ONLY_PLAN_STEPS``), DiZCo
+every ``PlannerConfig.plan_steps``.
 
     from dizco_agent.planning.proposer_only import ProposerOnlyPolicy
     agent = ProposerOnlyPolicy.from_pretrained("counter_circuit", synchronous=True)
@@ -34,6 +36,12 @@ from dizco_envs.overcooked_v0 import AGENTS
 from ..config import PlannerConfig, RuntimeConfig, planner_and_runtime
 from ..policy import CHECKPOINTS, LearnedProposer, pick_device
 from ..runtime import AgentRuntime
+
+# H_plan of the proposer alone unless overridden. Picked with the training partner bc_train only
+# (16 episodes per seat, the DAgger-fine-tuned proposers): counter circuit 82.5 at 2 -> 86.9 at 1,
+# multi-strategy 66.9 -> 81.9 (at 4: 43.1). Full DiZCo did not gain from it (multi-strategy, 8 per
+# seat: 70.0 at 2, 65.0 at 1, for twice the planning), so PlannerConfig.plan_steps stays 2.
+PROPOSER_ONLY_PLAN_STEPS = 1
 
 
 class ProposerOnlyPolicy(PolicyBase):
@@ -64,6 +72,7 @@ class ProposerOnlyPolicy(PolicyBase):
                         **overrides: Any) -> "ProposerOnlyPolicy":
         """The shipped proposer for ``layout``; ``overrides`` set PlannerConfig / RuntimeConfig fields."""
         from ..train import load_model
+        overrides.setdefault("plan_steps", PROPOSER_ONLY_PLAN_STEPS)
         planner, runtime = planner_and_runtime(overrides, what="setting")
         folder = (root or CHECKPOINTS) / layout
         if not (folder / "proposer.json").exists():
