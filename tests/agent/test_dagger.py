@@ -11,15 +11,16 @@ import torch
 
 from baselines.registry import PartnerEntry
 from dizco_agent import train_models
-from dizco_agent.config import DataConfig, PlannerConfig
+from dizco_agent.config import PlannerConfig
 from dizco_agent.dagger import DaggerConfig, ProposerLearner, generate_dagger
-from dizco_agent.dataset import NO_LABEL, generate
+from dizco_agent.dataset import NO_LABEL
 from dizco_agent.models.diffusion import EDM
 from dizco_agent.models.proposer import ActionProposer
 from dizco_agent.train import CheckpointError
 from dizco_agent.windows import WindowDataset
 
 from .test_models import tiny_proposer
+from .test_train_models import tiny_workspace
 
 PARTNERS = [PartnerEntry("scripted_onion_first", 0), PartnerEntry("scripted_lazy", 1)]
 
@@ -90,11 +91,7 @@ def test_proposer_loss_reads_the_label_mask():
 
 @pytest.fixture
 def workspace(tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(train_models, "CHECKPOINTS", tmp_path / "ckpt")
-    monkeypatch.setattr(train_models, "training_population", lambda layout: PARTNERS)
-    cfg = DataConfig(expert="scripted_counter_passer", episodes_per_partner=2, episodes_per_shard=2, horizon=60)
-    generate(cfg, out=tmp_path / "data", partners=PARTNERS, progress=False)
+    tiny_workspace(tmp_path, monkeypatch, PARTNERS, "data")
     assert train_models.main(["--layout", "counter_circuit", "--model", "proposer", "--steps", "2",
                               "--data", "data", "--run-dir", "runs/p0"]) == 0
     return tmp_path

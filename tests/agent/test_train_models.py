@@ -13,14 +13,20 @@ from dizco_envs import overcooked_v0
 PARTNERS = [PartnerEntry("scripted_onion_first", 0), PartnerEntry("scripted_dish_runner", 1)]
 
 
-@pytest.fixture
-def workspace(tmp_path, monkeypatch):
+def tiny_workspace(tmp_path, monkeypatch, partners: list[PartnerEntry], data: str):
+    """tmp_path as the working directory, checkpoints under tmp_path/ckpt, ``partners`` as the
+    population and a tiny scripted-expert dataset in tmp_path/``data``."""
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(train_models, "CHECKPOINTS", tmp_path / "ckpt")
-    monkeypatch.setattr(train_models, "training_population", lambda layout: PARTNERS)
+    monkeypatch.setattr(train_models, "training_population", lambda layout: partners)
     cfg = DataConfig(expert="scripted_counter_passer", episodes_per_partner=2, episodes_per_shard=2, horizon=60)
-    generate(cfg, out=tmp_path / "runs" / "counter_circuit" / "data", partners=PARTNERS, progress=False)
+    generate(cfg, out=tmp_path / data, partners=partners, progress=False)
     return tmp_path
+
+
+@pytest.fixture
+def workspace(tmp_path, monkeypatch):
+    return tiny_workspace(tmp_path, monkeypatch, PARTNERS, "runs/counter_circuit/data")
 
 
 def test_train_export_and_plan(workspace):
@@ -70,3 +76,15 @@ def test_proposer_trains_on_another_experts_dataset(workspace):
     with pytest.raises(ValueError, match="not 'multi_strategy'"):     # a folder of the wrong layout
         train_models.main(["--layout", "multi_strategy", "--model", "proposer", "--steps", "1",
                            "--data", str(other), "--run-dir", "runs/p_ms"])
+
+
+def test_shipped_proposer_alone_replans_every_step_unless_told(workspace):
+    from dizco_agent.planning.proposer_only import PROPOSER_ONLY_PLAN_STEPS, ProposerOnlyPolicy
+    assert train_models.main(["--layout", "counter_circuit", "--model", "proposer", "--steps", "2"]) == 0
+    root = workspace / "ckpt"
+    for overrides, every in (({}, PROPOSER_ONLY_PLAN_STEPS), ({"plan_steps": 3}, 3)):
+        agent = ProposerOnlyPolicy.from_pretrained("counter_circuit", root=root, synchronous=True, **overrides)
+        obs, _ = (env := overcooked_v0.parallel_env(horizon=6)).reset(seed=0)
+        for _ in range(6):
+            obs, *_ = env.step({"player_0": agent.act(obs["player_0"]), "player_1": 4})
+        assert agent.planner_cfg.plan_steps == every and agent.runtime.stats.plans == -(-6 // every)
