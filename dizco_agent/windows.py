@@ -39,8 +39,8 @@ class WindowDataset:
     """Training windows (s_t, s_{t-N..t}, s_{t+1..t+H}, a_t..a_{t+H-1}, partner, reward-to-go).
 
     Windows start at every step t of every episode (only labelled steps with ``expert_labels``).
-    A window never crosses an episode end: with ``pad_end`` (default) steps past the end repeat the final state s_T, the ego actions there are STAY and ``mask`` (H,) is
-    False for them; with ``pad_end=False`` windows that would cross the end are skipped (the
+    A window never crosses an episode end: with ``pad_end`` (default) steps past the end
+    repeat the final state s_T, the ego actions there are STAY and ``mask`` (H,) is False for them; with ``pad_end=False`` windows that would cross the end are skipped (the
     last H steps of an episode start no window). History before the episode start repeats s_0.
     All shards are held in memory (uint8).
 
