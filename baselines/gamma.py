@@ -22,10 +22,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import shlex
 import sys
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +39,7 @@ from dizco_envs.overcooked.constants import NUM_ACTIONS
 from dizco_envs.overcooked.layouts import load_layout
 from dizco_envs.overcooked.observations import ObsType
 
+from . import config_cli
 from . import gamma_data as gd
 from .neural import CheckpointError
 from .policy import PolicyBase
@@ -281,14 +281,7 @@ def load_gamma_partner(name: str, layout: str, num_kitchens: int, seed: int = 0)
 
 # ----------------------------------------------------------------------------- training
 def command_line(prog: str, cfg: Any) -> str:
-    defaults, args = type(cfg)(), ["python", "-m", "baselines.gamma", prog]
-    for f in fields(cfg):
-        v = getattr(cfg, f.name)
-        if v == getattr(defaults, f.name) and f.name != "layout":
-            continue
-        flag = "--" + f.name.replace("_", "-")
-        args += [flag] if isinstance(v, bool) else [flag, *map(str, v)] if isinstance(v, tuple) else [flag, str(v)]
-    return shlex.join(args)
+    return config_cli.command_line(["python", "-m", "baselines.gamma", prog], cfg)
 
 
 def train(cfg: GammaVAEConfig, progress: bool = True) -> Path:
@@ -370,29 +363,17 @@ def train(cfg: GammaVAEConfig, progress: bool = True) -> Path:
 
 
 # ----------------------------------------------------------------------------- CLI
-def _add_fields(parser: argparse.ArgumentParser, cls) -> None:
-    for f in fields(cls):
-        flag, default = "--" + f.name.replace("_", "-"), f.default
-        if isinstance(default, bool):
-            parser.add_argument(flag, action="store_true")
-        elif isinstance(default, tuple):
-            parser.add_argument(flag, nargs="*", default=list(default))
-        else:
-            parser.add_argument(flag, type=type(default), default=default)
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="cmd", required=True)
-    _add_fields(sub.add_parser("data", help="collect population (and human train) chunks"), gd.DataConfig)
-    _add_fields(sub.add_parser("train", help="train gamma_vae (or, with --ha, gamma_vae_ha)"), GammaVAEConfig)
-    ns = vars(parser.parse_args(argv))
-    cmd = ns.pop("cmd")
-    if cmd == "data":
-        cfg = gd.DataConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in ns.items()})
+    config_cli.add_flags(sub.add_parser("data", help="collect population (and human train) chunks"), gd.DataConfig)
+    config_cli.add_flags(sub.add_parser("train", help="train gamma_vae (or, with --ha, gamma_vae_ha)"), GammaVAEConfig)
+    args = parser.parse_args(argv)
+    if args.cmd == "data":
+        cfg = config_cli.from_args(gd.DataConfig, args)
         gd.build_data(cfg, command_line("data", cfg))
         return 0
-    print(f"exported {train(GammaVAEConfig(**ns))}")
+    print(f"exported {train(config_cli.from_args(GammaVAEConfig, args))}")
     return 0
 
 

@@ -19,11 +19,10 @@ import argparse
 import csv
 import json
 import os
-import shlex
 import shutil
 import sys
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +32,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from dizco_envs.sb3_vec import PartnerVecEnv, SelfPlayVecEnv
 
+from . import config_cli
 from .neural import ActorMeta, MlpActor, save_actor
 
 CHECKPOINTS = Path(__file__).resolve().parent / "checkpoints"
@@ -114,14 +114,7 @@ def _paired_layers(model: PPO, actor: MlpActor) -> list[tuple[torch.nn.Linear, t
 
 
 def command_line(cfg: PPOConfig) -> str:
-    defaults = PPOConfig()
-    args = ["python", "-m", "baselines.ppo"]
-    for f in fields(cfg):
-        value = getattr(cfg, f.name)
-        if value != getattr(defaults, f.name) or f.name in ("layout", "name"):
-            flag = "--" + f.name.replace("_", "-")
-            args += [flag] + ([str(v) for v in value] if isinstance(value, tuple) else [str(value)])
-    return shlex.join(args)
+    return config_cli.command_line(["python", "-m", "baselines.ppo"], cfg, always=("layout", "name"))
 
 
 class Progress(BaseCallback):
@@ -291,15 +284,8 @@ def plot_curve(csv_path: Path, png: Path, title: str) -> None:
 
 def parse_args(argv: list[str] | None = None) -> PPOConfig:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    for f in fields(PPOConfig):
-        default = f.default
-        flag = "--" + f.name.replace("_", "-")
-        if isinstance(default, tuple):
-            parser.add_argument(flag, type=type(default[0]), nargs="+", default=list(default))
-        else:
-            parser.add_argument(flag, type=type(default), default=default)
-    ns = vars(parser.parse_args(argv))
-    return PPOConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in ns.items()})
+    config_cli.add_flags(parser, PPOConfig)
+    return config_cli.from_args(PPOConfig, parser.parse_args(argv))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -35,12 +35,13 @@ import argparse
 import hashlib
 import json
 import sys
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from baselines import config_cli
 from dizco_envs.atomic_file import atomic_write
 from dizco_envs.overcooked.constants import Action
 
@@ -160,21 +161,15 @@ def generate_dagger(cfg: DaggerConfig, out: str | Path, partners=None, progress:
 
 
 def main(argv: list[str] | None = None) -> int:
-    d = DaggerConfig()
     parser = argparse.ArgumentParser(prog="python -m dizco_agent.dagger", description=__doc__.split("\n\n")[0])
-    for f in fields(DaggerConfig):
-        default = getattr(d, f.name)
-        if isinstance(default, bool):       # --label-every-step / --no-label-every-step
-            parser.add_argument("--" + f.name.replace("_", "-"), action=argparse.BooleanOptionalAction, default=default)
-        else:
-            parser.add_argument("--" + f.name.replace("_", "-"), type=type(default), default=default)
+    config_cli.add_flags(parser, DaggerConfig)   # e.g. --label-every-step / --no-label-every-step
     parser.add_argument("--out", required=True, help="output folder, e.g. runs/<layout>/dagger1_<expert>")
     parser.add_argument("--partners", help="comma-separated names instead of the manifest (smoke runs only)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
-    cfg = DaggerConfig(**{f.name: getattr(args, f.name) for f in fields(DaggerConfig)})
+    cfg = config_cli.from_args(DaggerConfig, args)
     partners = args.partners.split(",") if args.partners else None
     summary = generate_dagger(cfg, args.out, partners=partners, progress=not args.no_progress)
     print(format_summary(summary))

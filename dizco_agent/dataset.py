@@ -34,12 +34,13 @@ import json
 import os
 import sys
 import time
-from dataclasses import asdict, fields
+from dataclasses import asdict
 from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
 
+from baselines import config_cli
 from dizco_envs.overcooked.constants import Action
 from dizco_envs.overcooked.layouts import Layout
 from dizco_envs.overcooked.lossless import NUM_CHANNELS, STATIC, base_planes
@@ -290,19 +291,17 @@ def format_summary(summary: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    d = DataConfig()
     parser = argparse.ArgumentParser(prog="dizco data", description=__doc__.split("\n\n")[0])
-    for f in fields(DataConfig):   # every DataConfig knob, e.g. --episodes-per-partner
-        parser.add_argument("--" + f.name.replace("_", "-"), type=type(getattr(d, f.name)), default=getattr(d, f.name))
+    config_cli.add_flags(parser, DataConfig)   # every DataConfig knob, e.g. --episodes-per-partner
     parser.add_argument("--out", help="output folder (default runs/<layout>/data)")
     parser.add_argument("--partners", help="comma-separated names instead of the manifest (smoke runs only)")
-    parser.add_argument("--torch-threads", type=int, default=1,
+    parser.add_argument("--threads", "--torch-threads", dest="torch_threads", type=int, default=1,
                         help="torch CPU threads (tiny MLPs: more threads mostly contend; 1 is also reproducible)")
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     import torch
     torch.set_num_threads(args.torch_threads)
-    cfg = DataConfig(**{f.name: getattr(args, f.name) for f in fields(DataConfig)})
+    cfg = config_cli.from_args(DataConfig, args)
     partners = args.partners.split(",") if args.partners else None
     summary = generate(cfg, out=args.out, partners=partners, progress=not args.no_progress)
     print(format_summary(summary))

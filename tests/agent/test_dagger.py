@@ -1,7 +1,9 @@
 """DAgger data: the learner/expert schedule, the shards, the masked proposer loss, and a round."""
 from __future__ import annotations
 
+import argparse
 import json
+import shlex
 from dataclasses import replace
 from types import SimpleNamespace
 
@@ -9,9 +11,10 @@ import numpy as np
 import pytest
 import torch
 
+from baselines import config_cli
 from baselines.registry import PartnerEntry
 from dizco_agent import train_models
-from dizco_agent.config import PlannerConfig
+from dizco_agent.config import DataConfig, PlannerConfig
 from dizco_agent.dagger import DaggerConfig, ProposerLearner, generate_dagger
 from dizco_agent.dataset import NO_LABEL
 from dizco_agent.models.diffusion import EDM
@@ -35,6 +38,17 @@ class CountingModel:
         self.batches.append(np.asarray(history).shape)
         self.calls += 1
         return torch.full((len(history), 32), self.calls % 4, dtype=torch.long)
+
+
+@pytest.mark.parametrize("cfg", [
+    DaggerConfig(label_every_step=False, learner_max_steps=20, seed=2, learner="some/stem"),
+    DataConfig(layout="multi_strategy", episodes_per_partner=2, expert="scripted_onion_first"),
+])
+def test_data_configs_round_trip_through_their_flags(cfg):
+    parser = argparse.ArgumentParser()
+    config_cli.add_flags(parser, type(cfg))
+    line = config_cli.command_line(["prog"], cfg)
+    assert config_cli.from_args(type(cfg), parser.parse_args(shlex.split(line)[1:])) == cfg
 
 
 def test_learner_schedule_alternates_and_replans_every_plan_steps():
