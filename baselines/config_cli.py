@@ -17,7 +17,8 @@ import argparse
 import dataclasses
 import shlex
 import typing
-from typing import Any, Iterable, TypeVar
+from collections.abc import Iterable
+from typing import Any, TypeVar
 
 C = TypeVar("C")
 

@@ -46,7 +46,6 @@ from dizco_envs.atomic_file import atomic_write
 from dizco_envs.overcooked.constants import Action
 
 from .config import DataConfig, PlannerConfig
-
 from .dataset import format_summary, generate
 from .policy import CHECKPOINTS
 

@@ -10,7 +10,9 @@ import pytest
 from baselines import config_cli
 from baselines.gamma import GammaVAEConfig
 from baselines.gamma_data import DataConfig as GammaDataConfig
-from baselines.ppo import PPOConfig, command_line as ppo_command_line, parse_args as ppo_parse_args
+from baselines.ppo import PPOConfig
+from baselines.ppo import command_line as ppo_command_line
+from baselines.ppo import parse_args as ppo_parse_args
 
 
 @dataclass(frozen=True)
