@@ -40,9 +40,10 @@ class WindowDataset:
 
     Windows start at every step t of every episode (only labelled steps with ``expert_labels``).
     A window never crosses an episode end: with ``pad_end`` (default) steps past the end
-    repeat the final state s_T, the ego actions there are STAY and ``mask`` (H,) is False for them; with ``pad_end=False`` windows that would cross the end are skipped (the
-    last H steps of an episode start no window). History before the episode start repeats s_0.
-    All shards are held in memory (uint8).
+    repeat the final state s_T, the ego actions there are STAY and ``mask`` (H,) is False for
+    them; with ``pad_end=False`` windows that would cross the end are skipped (the last H steps
+    of an episode start no window). History before the episode start repeats s_0. All shards
+    are held in memory (uint8).
 
     ``__getitem__`` returns numpy arrays: ``state`` (W, H, 26) float32, ``history``
     (N+1, W, H, 26), ``future`` (H, 20, W, H), ``ego_actions`` (H,) int64, ``mask`` (H,) bool,
@@ -157,14 +158,15 @@ class WindowDataset:
         arrays = {k: (v[ep] if isinstance(v, np.ndarray) else v) for k, v in self._arrays.items()}
         return WindowDataset(None, self.horizon, self.history, self.pad_end, self.expert_labels, _arrays=arrays)
 
+    def _window_shape(self) -> tuple:
+        return (self.layout.name, self.num_steps, self.horizon, self.history, self.pad_end, self.expert_labels)
+
     @classmethod
     def concat(cls, parts: Sequence["WindowDataset"]) -> "WindowDataset":
         """One dataset over the episodes of several (same layout, episode length and window shape)."""
         first = parts[0]
-        for p in parts[1:]:
-            if (p.layout.name, p.num_steps, p.horizon, p.history, p.pad_end, p.expert_labels) != \
-                    (first.layout.name, first.num_steps, first.horizon, first.history, first.pad_end, first.expert_labels):
-                raise ValueError("datasets to concatenate differ in layout, episode length or window shape")
+        if any(p._window_shape() != first._window_shape() for p in parts[1:]):
+            raise ValueError("datasets to concatenate differ in layout, episode length or window shape")
         arrays = {k: (np.concatenate([p._arrays[k] for p in parts]) if isinstance(v, np.ndarray) else v)
                   for k, v in first._arrays.items()}
         return cls(None, first.horizon, first.history, first.pad_end, first.expert_labels, _arrays=arrays)

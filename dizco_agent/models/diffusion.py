@@ -98,10 +98,13 @@ class EDM:
         x = x0 + torch.randn_like(x0) * _expand(sigma, x0)
         target = (x0 - c_skip * x) / c_out
         err = (net(c_in * x, c_noise, cond).float() - target).pow(2)
-        if weight is None:
-            return err.mean()
-        weight = weight.to(err.dtype).expand_as(err)
-        return (err * weight).sum() / weight.sum().clamp_min(1.0)
+        return err.mean() if weight is None else weighted_mean(err, weight)
+
+
+def weighted_mean(x: Tensor, weight: Tensor) -> Tensor:
+    """Mean of ``x`` weighted by ``weight`` (broadcastable to x); all-zero weights give 0, not NaN."""
+    weight = weight.to(x.dtype).expand_as(x)
+    return (x * weight).sum() / weight.sum().clamp_min(1.0)
 
 
 def _expand(s: Tensor, like: Tensor) -> Tensor:

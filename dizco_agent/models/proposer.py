@@ -33,7 +33,7 @@ from dizco_envs.overcooked.constants import NUM_ACTIONS
 from dizco_envs.overcooked.layouts import load_layout
 from dizco_envs.overcooked.lossless import NUM_CHANNELS
 
-from .diffusion import EDM, Condition, drop_mask, guided, sample
+from .diffusion import EDM, Condition, drop_mask, guided, sample, weighted_mean
 from .nets import as_tensor, FourierFeatures, NoiseEmbedding, Normalizer, StateEncoder, TemporalUNet
 
 
@@ -123,11 +123,7 @@ class ActionProposer(nn.Module):
             logits = self.aux_head(nn.functional.silu(hist)).view(-1, k, NUM_ACTIONS)
             ce = nn.functional.cross_entropy(logits.reshape(-1, NUM_ACTIONS), actions[:, :k].reshape(-1),
                                              reduction="none")
-            if labelled is None:
-                ce = ce.mean()
-            else:
-                w = labelled[:, :k].reshape(-1).float()
-                ce = (ce * w).sum() / w.sum().clamp_min(1.0)
+            ce = ce.mean() if labelled is None else weighted_mean(ce, labelled[:, :k].reshape(-1))
             loss = loss + self.cfg.aux_bc_weight * ce
         return loss
 

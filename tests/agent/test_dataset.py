@@ -145,3 +145,15 @@ def test_cli_prints_the_summary(tmp_path, capsys):
     assert rc == 0
     out = capsys.readouterr().out
     assert "scripted_noisy" in out and "2 episodes" in out
+
+
+def test_concat_joins_episodes_and_refuses_other_window_shapes(data):
+    folder, _ = data
+    ds = WindowDataset(folder, horizon=4, history=1)
+    train, held = ds.split(0.25, seed=3)
+    both = WindowDataset.concat([train, held])
+    assert both.num_episodes == ds.num_episodes and len(both) == len(ds)
+    np.testing.assert_array_equal(both.batch(np.arange(len(train)))["future"],
+                                  train.batch(np.arange(len(train)))["future"])
+    with pytest.raises(ValueError, match="differ in layout, episode length or window shape"):
+        WindowDataset.concat([train, WindowDataset(folder, horizon=5, history=1)])

@@ -143,12 +143,12 @@ def test_overridden_moves_are_not_taken_for_collisions():
     obs = encode(lay, vec.state, ObsType.LOSSLESS, HORIZON)[:, 0]
     cells = vec.state.pos[:, 0]
 
-    def moves(policy: ScriptedPolicy, actions: np.ndarray) -> np.ndarray:
+    def moves(actions: np.ndarray) -> np.ndarray:
         return (actions < int(Action.STAY)) & (lay.move_table[cells, np.minimum(actions, 3)] != cells)
 
     policy = scripted_policy("onion_first", layout)
     first = policy.act_batch(obs)
-    moved = moves(policy, first)
+    moved = moves(first)
     assert moved.sum() >= 3
     policy.overridden(np.full(16, int(Action.STAY)), np.arange(16))
     np.testing.assert_array_equal(policy.act_batch(obs)[moved], first[moved])   # same state, same plan
