@@ -33,6 +33,10 @@ from dizco_agent.policy import CHECKPOINTS, DizcoPolicy, pick_device
 RESULTS = Path(__file__).resolve().parent / "results"
 HELD_OUT = tuple(registry.HELD_OUT)                 # human_proxy, scripted_human_like
 PROPOSERS = ("learned", "go_to_onion", "random", "proposer_only")
+# "engine": the true rules with a copy of the evaluation partner as the imagined partner - a
+# perfect world model, the upper bound of the learned one (training partners only).
+WORLD_MODELS = ("learned", "engine")
+ENGINE_PARTNER_SEED = 555          # the imagined partner's seed offset from the agent's
 TINY_NOTE = "UNTRAINED TINY MODELS (smoke test): these numbers say nothing about DiZCo"
 
 
@@ -105,6 +109,8 @@ class Variant:
     proposer: str = "learned"                       # one of PROPOSERS
     oracle_partner: int | None = None               # partner_mode "oracle": the true training id
     hypotheses: tuple = ()                          # PartnerEntry tuple for partner_mode "infer"
+    world_model: str = "learned"                    # one of WORLD_MODELS
+    engine_partner: str | None = None               # world_model "engine": the partner it imagines
 
 
 def build_agent(models: Models, layout: str, variant: Variant, steps: int, seed: int,
@@ -126,6 +132,15 @@ def build_agent(models: Models, layout: str, variant: Variant, steps: int, seed:
                                      cfg=InferenceConfig(horizon=steps, seed=seed))
     policy = DizcoPolicy(layout, models.world, models.proposer, planner, runtime, agent=agent, horizon=steps,
                          partner_inference=inference, oracle_partner=variant.oracle_partner)
+    if variant.world_model not in WORLD_MODELS:
+        raise ValueError(f"unknown world model {variant.world_model!r}; valid: {', '.join(WORLD_MODELS)}")
+    if variant.world_model == "engine":
+        from dizco_agent.planning.oracles import EngineImaginer
+        if variant.engine_partner is None or variant.engine_partner in HELD_OUT:
+            raise ValueError(f"the engine world model imagines a copy of the partner, so it needs a training "
+                             f"partner, not {variant.engine_partner!r} (held out: {', '.join(HELD_OUT)})")
+        copy = registry.load(variant.engine_partner, layout=layout, seed=seed + ENGINE_PARTNER_SEED)
+        policy.imaginer = EngineImaginer(policy.layout, copy, horizon=steps)
     if variant.proposer == "go_to_onion":
         policy.proposer = GoToOnionProposer(policy.layout, planner.horizon)
     elif variant.proposer == "random":

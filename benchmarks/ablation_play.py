@@ -1,4 +1,5 @@
-"""The ablations that play episodes: search budget, planning horizon, proposer, partner conditioning.
+"""The ablations that play episodes: search budget, planning horizon, proposer, partner conditioning,
+and the search rule with the learned and a perfect world model.
 
 Why together: all four are "the same agent with one knob changed, against the evaluation
 partners", so they share one loop (``run_cells``), one cell format (``play_cell``) and one
@@ -9,17 +10,33 @@ table layout (rows = the knob, columns = partners). Each command module function
 from __future__ import annotations
 
 import argparse
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Iterable
 
 import numpy as np
 from tqdm import tqdm
 
-from .ablation_common import (HELD_OUT, PROPOSERS, Models, Variant, add_common, add_planner, fmt, hypotheses_for,
-                              new_figure, planner_from, play_cell, save_figure, training_partners)
+from dizco_agent.config import Aggregate
+
+from .ablation_common import (HELD_OUT, PROPOSERS, WORLD_MODELS, Models, Variant, add_common, add_planner, fmt,
+                              hypotheses_for, new_figure, planner_from, play_cell, save_figure, training_partners)
 
 PARTNER_MODES = ("unconditional", "infer", "oracle")
+
+
+@dataclass(frozen=True)
+class SearchRule:
+    """How the search picks among its candidates (``PlannerConfig.aggregate`` / ``warm_start``)."""
+
+    aggregate: Aggregate
+    warm_start: bool
+
+
+SEARCH_RULES = {"paper": SearchRule(Aggregate.MAX, False),      # Algorithm 1: the best of I x J
+                "mean": SearchRule(Aggregate.MEAN, False),      # the best mean over J
+                "mean_warm": SearchRule(Aggregate.MEAN, True)}  # ... and the last plan as a candidate
+PROPOSER_ALONE = "proposer alone"
 
 
 def run_cells(models: Models, args: argparse.Namespace, jobs: Iterable[tuple[dict, Variant, str]], desc: str) -> list:
@@ -222,4 +239,54 @@ def plot_partner(result: dict, png: Path) -> None:
     _grouped_bars(axes[0], result["partners"], result["modes"], result["cells"], "mode")
     axes[0].set_title(f"Partner conditioning (oracle = true id, training partners only; "
                       f"n={result['cells'][0]['episodes']} per bar)", fontsize=8)
+    save_figure(plt, fig, png, result)
+
+
+# -- search rule, with the learned and a perfect world model ----------------------------------
+
+def add_search_rule(p: argparse.ArgumentParser) -> None:
+    add_common(p, episodes=8, partners=("bc_train",))
+    add_planner(p)
+    p.add_argument("--rules", nargs="+", default=list(SEARCH_RULES), choices=list(SEARCH_RULES))
+    p.add_argument("--world-models", nargs="+", default=list(WORLD_MODELS), choices=WORLD_MODELS,
+                   help="engine = the true rules with a copy of the partner (training partners only)")
+    p.add_argument("--no-proposer-alone", action="store_true", help="leave out the no-search reference row")
+
+
+def run_search_rule(args: argparse.Namespace, models: Models) -> dict:
+    if "engine" in args.world_models:
+        held = [p for p in args.partners if p in HELD_OUT]
+        if held:
+            raise SystemExit(f"error: the engine world model plans with a copy of the partner; {held} are held "
+                             f"out and must not be (pass --world-models learned, or training partners)")
+    base = planner_from(args, models)
+    hyps = hypotheses_for(args.layout, base)
+    rows, jobs = [], []
+    for wm in args.world_models:
+        for name in args.rules:
+            rule = SEARCH_RULES[name]
+            row = f"{wm} / {name}"
+            rows.append(row)
+            cfg = replace(base, aggregate=rule.aggregate, warm_start=rule.warm_start)
+            jobs += [({"variant": row, "world_model": wm, "rule": name},
+                      Variant(cfg, hypotheses=hyps, world_model=wm, engine_partner=p if wm == "engine" else None), p)
+                     for p in args.partners]
+    if not args.no_proposer_alone:
+        rows.append(PROPOSER_ALONE)
+        jobs += [({"variant": PROPOSER_ALONE, "world_model": None, "rule": None},
+                  Variant(base, proposer="proposer_only"), p) for p in args.partners]
+    return {"planner": asdict(base), "partners": args.partners, "rules": args.rules,
+            "world_models": args.world_models, "variants": rows,
+            "cells": run_cells(models, args, jobs, "search rule")}
+
+
+def markdown_search_rule(result: dict) -> str:
+    return _pivot(result["cells"], "variant", result["variants"], result["partners"], "world model / rule")
+
+
+def plot_search_rule(result: dict, png: Path) -> None:
+    plt, fig, axes = new_figure(width=max(6.0, 1.5 * len(result["partners"]) + 3))
+    _grouped_bars(axes[0], result["partners"], result["variants"], result["cells"], "variant")
+    axes[0].set_title(f"Search rule with the learned and a perfect (engine) world model "
+                      f"(n={result['cells'][0]['episodes']} per bar)", fontsize=8)
     save_figure(plt, fig, png, result)

@@ -7,6 +7,7 @@
     python -m benchmarks.ablations world_model   --layout L [--windows 256] [--control-windows 64]   # Fig. 4b, 4c
     python -m benchmarks.ablations partner       --layout L [--modes unconditional infer oracle] [--train-partners ...]
     python -m benchmarks.ablations realtime      --layout L [--fps 6.7] [--episodes 3]
+    python -m benchmarks.ablations search_rule   --layout L [--rules paper mean mean_warm] [--world-models learned engine]
 
 Every command uses the shipped models (``dizco_agent/checkpoints/<layout>/``) and exits naming
 the training commands when they are missing; ``--untrained-tiny`` runs the whole path with tiny
@@ -36,6 +37,10 @@ PlannerConfig as a dict; not for world_model), and per command:
 - ``horizon``: ``partners``, ``horizons``, ``cells`` (knob ``plan_steps``).
 - ``proposer``: ``partners``, ``proposers``, ``cells`` (knob ``proposer``: learned | go_to_onion |
   random | proposer_only; the first three with the same world model and search, the last alone).
+- ``search_rule``: ``partners`` (training partners: the engine world model copies them),
+  ``rules``, ``world_models``, ``variants`` (row labels), ``cells`` (knobs ``variant``,
+  ``world_model``: learned | engine | null, ``rule``: paper | mean | mean_warm | null; the null
+  row is the proposer alone at the same H_plan).
 - ``partner``: ``partners``, ``held_out_partners``, ``training_partners``, ``modes``,
   ``hypotheses`` (the manifest), ``cells`` (knobs ``mode``, ``partner_kind``: held_out | training,
   ``partner_id``); the oracle (true id) mode exists only for training partners.
@@ -92,6 +97,9 @@ COMMANDS: dict[str, Command] = {
                            world_model.markdown_world_model, world_model.plot_world_model, ("world_model",)),
     "partner": Command("unconditional vs online inference vs the true partner id", play.add_partner,
                        play.run_partner, play.markdown_partner, play.plot_partner),
+    "search_rule": Command("the search's choice rule (paper / mean / mean + warm start) with the learned and "
+                           "a perfect world model, and the proposer alone", play.add_search_rule,
+                           play.run_search_rule, play.markdown_search_rule, play.plot_search_rule),
     "realtime": Command("asynchronous agent at a fixed tick rate vs the synchronous agent", realtime.add_realtime,
                         realtime.run_realtime, realtime.markdown_realtime, realtime.plot_realtime),
 }

@@ -16,6 +16,7 @@ Shape glossary (used across ``dizco_agent``; W, H = grid width, height; C = 26 l
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields, replace
+from enum import Enum
 from typing import Any
 
 from dizco_envs.overcooked.lossless import NUM_CHANNELS, STATIC
@@ -102,6 +103,13 @@ class SamplerConfig:
     bf16: bool = False                 # bf16 autocast of the denoiser net (~1.3x faster on AMX CPUs)
 
 
+class Aggregate(str, Enum):
+    """How a candidate plan's J imagined returns rank it (``planning.search.choose``)."""
+
+    MAX = "max"        # paper Algorithm 1: the best of all I x J trajectories
+    MEAN = "mean"      # the best mean over a candidate's J futures
+
+
 @dataclass(frozen=True)
 class PlannerConfig:
     """Algorithm 1's knobs. Paper (offline): I=10, J=5; real time: I=5, J=2; H=32, H_plan=8, rtg=150.
@@ -141,9 +149,19 @@ class PlannerConfig:
     proposer_guidance: float = 1.5     # CFG weight on the reward-to-go condition
     world_guidance: float = 1.0        # CFG weight on the action / partner conditions
     partner_mode: str = "infer"        # "unconditional" | "infer" | "oracle"
+    aggregate: Aggregate = Aggregate.MAX   # rank candidates by their best or mean imagined return
+    # The rest of the previously chosen plan re-enters the search as a candidate that wins ties.
+    warm_start: bool = False
     sampler: SamplerConfig = field(default_factory=SamplerConfig)
     device: str = "auto"               # "auto" picks CUDA when present
     seed: int = 0
+
+    def __post_init__(self):
+        try:
+            object.__setattr__(self, "aggregate", Aggregate(self.aggregate))
+        except ValueError:
+            raise ValueError(f"unknown aggregate {self.aggregate!r}; valid: "
+                             f"{', '.join(a.value for a in Aggregate)}") from None
 
 
 @dataclass(frozen=True)

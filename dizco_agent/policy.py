@@ -162,6 +162,7 @@ class DizcoPolicy(PolicyBase):
         self._transitions: deque = deque()    # (s, s') not yet scored by partner inference
         self._last_action: int | None = None
         self._partner_action = int(Action.STAY)   # the partner's last action (lookahead's guess)
+        self._chosen: tuple[int, np.ndarray] | None = None   # (start tick, plan) of the last search
         if self.partner_inference is not None:
             self.partner_inference.reset()
 
@@ -228,9 +229,23 @@ class DizcoPolicy(PolicyBase):
             min(cfg.horizon, max(cfg.plan_steps, self.runtime.config.async_plan_steps))
         result = search(state, 0, history, self.proposer, self.imaginer, self.reward, self.inverse,
                         cfg.num_candidates, cfg.sims_per_candidate, steps,
-                        cfg.reward_to_go, self._partner_condition(), seed=cfg.seed * 100_003 + self._plans)
+                        cfg.reward_to_go, self._partner_condition(), seed=cfg.seed * 100_003 + self._plans,
+                        aggregate=cfg.aggregate, warm=self._warm_plan(t) if cfg.warm_start else None)
         self.last_search = result
+        self._chosen = (t, result.plan)
         return result.actions
+
+    def _warm_plan(self, t: int) -> np.ndarray | None:
+        """The last chosen plan from tick ``t`` on, STAY-padded to H; None before the first plan or
+        once it is used up. Indexed by ticks, so it is right in both runtimes: synchronous plans
+        start ``plan_steps`` apart, asynchronous ones wherever lookahead puts the ego."""
+        if self._chosen is None:
+            return None
+        start, plan = self._chosen
+        shift = t - start
+        if not 0 < shift < len(plan):
+            return None
+        return np.concatenate([plan[shift:], np.full(shift, int(Action.STAY), np.int64)])
 
     def planned(self) -> list[int]:
         return self.runtime.planned()

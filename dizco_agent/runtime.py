@@ -8,7 +8,8 @@ for the tick it started at, so the steps that elapsed while it ran are dropped f
 before it replaces the queue (staleness). A failing planner is counted and the agent keeps
 acting from the queue / fallback. ``synchronous=True`` plans in the caller's thread instead
 (offline evaluation: a plan is made when the queue is empty, its actions all run, nothing is
-dropped).
+dropped); there a failing planner raises, since an evaluation that silently plays the
+fallback for the rest of the game measures nothing.
 
 With ``lookahead``, and a planner that takes a ``committed`` argument (others are called as
 before), the planner is called as ``planner(observation, committed)``: ``committed``
@@ -133,6 +134,8 @@ class AgentRuntime:
         except Exception:   # a failing planner must not freeze the game: keep acting on what we have
             with self._lock:
                 self.stats.planner_errors += 1
+            if self.config.synchronous:
+                raise
             return
         latency = (time.perf_counter() - t0) * 1000
         with self._lock:

@@ -17,6 +17,7 @@ from dizco_envs.overcooked.engine import step
 from dizco_envs.overcooked.layouts import Layout
 from dizco_envs.overcooked.lossless import encode_lossless
 from dizco_envs.overcooked.navigation import approach_table
+from dizco_envs.overcooked.observations import ObsType, encode
 from dizco_envs.overcooked.state import EngineState
 
 from ..dataset import dynamic_planes
@@ -24,10 +25,15 @@ from .search import PartnerCondition
 
 
 class EngineImaginer:
-    """Imagines with the real rules: the partner seat is played by ``partner`` (ego-first views)."""
+    """Imagines with the real rules: the partner seat is played by ``partner``, which reads its own
+    observation type of the imagined states (so any shipped policy can be the partner model).
+
+    The timestep of the imagined states is ``timestep`` (0 by default): it only lights the lossless
+    planes' urgency channel in an episode's last steps."""
 
     def __init__(self, layout: Layout, partner: Policy, horizon: int = 400, timestep: int = 0):
         self.layout, self.partner, self.horizon, self.timestep = layout, partner, horizon, timestep
+        self.obs_type = getattr(partner, "obs_type", ObsType.LOSSLESS)
 
     def imagine(self, state: np.ndarray, plans: np.ndarray, partner: PartnerCondition, sims: int,
                 seed: int) -> np.ndarray:
@@ -40,7 +46,7 @@ class EngineImaginer:
         self.partner.reset()
         out = np.empty((i_n * sims, h, 20, self.layout.width, self.layout.height), np.float32)
         for k in range(h):
-            views = encode_lossless(self.layout, s, self.horizon)
+            views = encode(self.layout, s, self.obs_type, self.horizon)
             joint = np.stack([flat_plans[:, k], self.partner.act_batch(views[:, 1])], axis=1)
             step(self.layout, s, joint)
             out[:, k] = dynamic_planes(encode_lossless(self.layout, s, self.horizon)[:, 0])

@@ -12,6 +12,16 @@ Ties (often: no imagined delivery within H steps) are broken by the mean return 
 over its J futures, then by the proposer's order, so that a plan that delivers in most
 imagined futures beats one that delivers in a lucky one.
 
+Two departures from the paper, both off by default (``PlannerConfig.aggregate``, ``warm_start``):
+
+- ``Aggregate.MEAN`` ranks a candidate by its mean return over its J futures instead of its
+  best one. The maximum over I x J rewards luck: with a partner that acts at random in part,
+  the top trajectory is mostly the one whose imagined partner happened to help.
+- A ``warm`` plan (the rest of the previously chosen plan, from where the ego now is) enters as
+  candidate 0 and, being first, wins ties: re-planning every few steps otherwise switches
+  between plans of different intent (fetch an onion / fetch a dish) and the ego dithers. This
+  is the warm start of model-predictive control.
+
 Shapes: history (N+1, W, H, 26); plans (I, H); futures (I, J, H, 20, W, H); returns (I, J).
 """
 from __future__ import annotations
@@ -23,6 +33,7 @@ import numpy as np
 
 from dizco_envs.overcooked.state import EngineState
 
+from ..config import Aggregate
 from .inverse_dynamics import InverseDynamics
 from .reward import PlaneReward
 
@@ -59,33 +70,43 @@ class SearchResult:
     grounded: np.ndarray     # (plan_steps,) the grounded prefix (same as ``actions``)
     returns: np.ndarray      # (I, J) imagined return of every trajectory
     best: tuple[int, int]    # (i, j) of the chosen trajectory
-    plans: np.ndarray        # (I, H) all candidates
+    plans: np.ndarray        # (I, H) all candidates (I + 1 with a warm plan, which is row 0)
 
 
-def choose(returns: np.ndarray) -> tuple[int, int]:
-    """argmax over all I x J, ties broken by the plan's mean return, then by index."""
-    best = returns.max()
-    cand = np.argwhere(returns == best)
-    means = returns.mean(axis=1)
-    i, j = min(((int(i), int(j)) for i, j in cand), key=lambda ij: (-means[ij[0]], ij))
-    return i, j
+def choose(returns: np.ndarray, aggregate: Aggregate = Aggregate.MAX) -> tuple[int, int]:
+    """The chosen (candidate, simulation) of ``returns`` (I, J).
+
+    ``MAX``: argmax over all I x J, ties broken by the plan's mean return, then by index.
+    ``MEAN``: argmax over I of the mean over J, ties broken by the plan's best return, then by
+    index; j is the candidate's best simulation (the one grounded)."""
+    best, means = returns.max(axis=1), returns.mean(axis=1)
+    first, second = (best, means) if Aggregate(aggregate) is Aggregate.MAX else (means, best)
+    i = min(range(len(returns)), key=lambda k: (-first[k], -second[k], k))
+    return i, int(np.argmax(returns[i]))
 
 
 def search(state: EngineState, ego_seat: int, history: np.ndarray, proposer: Proposer, imaginer: Imaginer,
            reward: PlaneReward, inverse: InverseDynamics, num_candidates: int, sims_per_candidate: int,
-           plan_steps: int, reward_to_go: float, partner: PartnerCondition, seed: int = 0) -> SearchResult:
-    """Algorithm 1 from the real ``state`` (one kitchen) with the ego in seat ``ego_seat``."""
+           plan_steps: int, reward_to_go: float, partner: PartnerCondition, seed: int = 0,
+           aggregate: Aggregate = Aggregate.MAX, warm: np.ndarray | None = None) -> SearchResult:
+    """Algorithm 1 from the real ``state`` (one kitchen) with the ego in seat ``ego_seat``;
+    ``warm`` (H,): an extra candidate placed first (see the module docstring)."""
     plans = np.asarray(proposer.propose(history, reward_to_go, num_candidates, seed), np.int64)
     if plans.ndim != 2 or plans.shape[0] != num_candidates:
         raise ValueError(f"proposer returned plans of shape {plans.shape}, expected ({num_candidates}, H)")
-    futures = np.asarray(imaginer.imagine(history[-1], plans, partner, sims_per_candidate, seed))
-    i_n, j_n = num_candidates, sims_per_candidate
+    if warm is not None:
+        warm = np.asarray(warm, np.int64)
+        if warm.shape != plans.shape[1:]:
+            raise ValueError(f"warm plan of shape {warm.shape}, expected ({plans.shape[1]},) like the proposer's")
+        plans = np.concatenate([warm[None], plans])
+    i_n, j_n = plans.shape[0], sims_per_candidate
+    futures = np.asarray(imaginer.imagine(history[-1], plans, partner, j_n, seed))
     if futures.shape[:3] != (i_n, j_n, plans.shape[1]):
         raise ValueError(f"world model returned futures of shape {futures.shape}, expected "
                          f"({i_n}, {j_n}, {plans.shape[1]}, 20, W, H)")
     s0 = np.repeat(history[-1][None], i_n * j_n, axis=0)
     returns = reward.trajectory_return(s0, futures.reshape(i_n * j_n, *futures.shape[2:])).reshape(i_n, j_n)
-    i, j = choose(returns)
+    i, j = choose(returns, aggregate)
     # Only the executed prefix is grounded: the rest of the plan is never played.
     grounded = inverse.ground_plan(state, futures[i, j, :plan_steps], ego_seat, plan=plans[i])
     return SearchResult(actions=grounded.ego_actions.copy(), plan=plans[i], grounded=grounded.ego_actions,

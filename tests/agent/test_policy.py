@@ -148,3 +148,29 @@ def test_lookahead_plans_from_where_the_committed_actions_lead():
     np.testing.assert_array_equal(frames[-1], encode_lossless(agent.layout, want, agent.horizon)[0, 0])
     np.testing.assert_array_equal(frames[0], history[2])          # the window slid by two frames
     agent.close()
+
+
+def test_warm_start_offers_the_rest_of_the_last_plan_from_the_current_tick():
+    agent = _tiny_agent(warm_start=True, plan_steps=2)
+    env = overcooked_v0.parallel_env(horizon=10)
+    obs, _ = env.reset(seed=0)
+    first = None
+    for t in range(3):
+        agent.act(obs["player_0"])
+        if t == 0:
+            first = agent.last_search
+            assert first.plans.shape[0] == 2          # no warm plan before the first search
+        obs, *_ = env.step({"player_0": 4, "player_1": 4})
+    second = agent.last_search                        # planned at tick 2
+    assert second.plans.shape[0] == 3                 # I + the warm plan
+    np.testing.assert_array_equal(second.plans[0, :-2], first.plan[2:])
+    assert (second.plans[0, -2:] == 4).all()          # padded with STAY
+    agent.reset()
+    assert agent._warm_plan(2) is None
+    assert _tiny_agent()._chosen is None and PlannerConfig().warm_start is False
+
+
+def test_unknown_aggregate_is_an_error_that_lists_the_valid_ones():
+    assert PlannerConfig(aggregate="mean").aggregate.value == "mean"
+    with pytest.raises(ValueError, match="unknown aggregate 'median'.*max, mean"):
+        PlannerConfig(aggregate="median")

@@ -4,6 +4,8 @@ from __future__ import annotations
 import threading
 import time
 
+import pytest
+
 from dizco_agent.config import RuntimeConfig
 from dizco_agent.runtime import ActionQueue, AgentRuntime
 
@@ -78,6 +80,16 @@ def test_failing_planner_falls_back_and_counts():
     assert rt.stats.planner_errors >= 1 and rt.stats.underruns == 5
     summary = rt.stats.summary()
     assert summary["underruns"] == 5 and summary["plans"] == 0
+
+
+def test_failing_planner_raises_when_synchronous():
+    def planner(obs):
+        raise RuntimeError("world model exploded")
+
+    rt = AgentRuntime(planner, RuntimeConfig(synchronous=True))
+    with pytest.raises(RuntimeError, match="world model exploded"):
+        rt.act(None)
+    assert rt.stats.planner_errors == 1
 
 
 def test_lookahead_plans_after_the_committed_actions_and_keeps_them():

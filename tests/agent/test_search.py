@@ -2,11 +2,13 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from baselines.policy import PolicyBase
 from dizco_agent.planning.inverse_dynamics import InverseDynamics
 from dizco_agent.planning.oracles import EngineImaginer, GoToOnionProposer, RandomProposer
 from dizco_agent.planning.reward import PlaneReward
+from dizco_agent.config import Aggregate
 from dizco_agent.planning.search import PartnerCondition, choose, search
 from dizco_envs import overcooked_v0
 from dizco_envs.overcooked import Action, load_layout
@@ -45,6 +47,14 @@ def test_choose_breaks_ties_by_the_plan_mean():
     assert choose(returns) == (1, 0)
 
 
+def test_choose_by_mean_prefers_the_reliable_plan_over_the_lucky_one():
+    returns = np.array([[20, 0, 0], [10, 10, 10], [0, 10, 0]])
+    assert choose(returns, Aggregate.MAX) == (0, 0)
+    assert choose(returns, Aggregate.MEAN) == (1, 0)
+    # equal means: the better best simulation, then the lower index; j is the row's argmax
+    assert choose(np.array([[5, 5], [0, 10], [10, 0]]), "mean") == (1, 1)
+
+
 def test_search_finds_the_delivering_plan_with_a_perfect_model():
     layout = load_layout("counter_circuit")
     state = _soup_at_window_state()
@@ -78,3 +88,25 @@ def test_heuristic_and_random_proposers_make_valid_plans():
     for proposer in (GoToOnionProposer(layout, horizon=16), RandomProposer(horizon=16)):
         plans = proposer.propose(history, 150.0, 4, seed=0)
         assert plans.shape == (4, 16) and plans.min() >= 0 and plans.max() < 6
+
+
+def test_a_warm_plan_is_candidate_zero_and_wins_ties():
+    layout = load_layout("counter_circuit")
+    state = _soup_at_window_state()
+    h = 8
+    stay, wander = [Action.STAY] * h, [Action.WEST] * h
+    deliver = [Action.SOUTH, Action.EAST, Action.INTERACT] + [Action.STAY] * (h - 3)
+    history = encode_lossless(layout, state, 400)[:, 0]
+    args = (state, 0, history)
+    kw = dict(imaginer=EngineImaginer(layout, Stay()), reward=PlaneReward(layout), inverse=InverseDynamics(layout),
+              num_candidates=2, sims_per_candidate=1, plan_steps=2, reward_to_go=150.0,
+              partner=PartnerCondition.unconditional())
+    # the warm plan delivers, the proposer's do not: it is chosen, as row 0 of I + 1 plans
+    found = search(*args, proposer=FixedPlans([stay, wander]), warm=np.array(deliver), **kw)
+    assert found.plans.shape == (3, h) and found.best == (0, 0) and found.returns[0, 0] == 20.0
+    # all tie at 0 (nothing delivers): the warm plan keeps the ego on its course
+    tie = search(*args, proposer=FixedPlans([stay, deliver[::-1]]), warm=np.array(wander), **kw)
+    assert tie.returns.max() == 0 and tie.best == (0, 0)
+    np.testing.assert_array_equal(tie.actions, wander[:2])
+    with pytest.raises(ValueError, match="warm plan of shape"):
+        search(*args, proposer=FixedPlans([stay, wander]), warm=np.array(deliver[:4]), **kw)

@@ -90,6 +90,42 @@ def test_proposer_variants_are_what_they_say():
     assert isinstance(alone, ProposerOnlyPolicy) and not isinstance(alone, DizcoPolicy)   # no search at all
 
 
+def test_search_rule(tmp_path, capsys):
+    doc, printed = _run("search_rule", PLAY + ["--partners", "scripted_onion_first", "--partner-mode",
+                                              "unconditional"], tmp_path, capsys)
+    assert doc["variants"] == ["learned / paper", "learned / mean", "learned / mean_warm", "engine / paper",
+                               "engine / mean", "engine / mean_warm", "proposer alone"]
+    assert [c["variant"] for c in doc["cells"]] == doc["variants"]
+    _check_cells(doc["cells"], 2)
+    assert "| engine / mean_warm |" in printed
+    with pytest.raises(SystemExit, match="held out"):      # the engine would plan with the proxy itself
+        ablations.main(["search_rule", *PLAY, "--partners", "human_proxy", "--partner-mode", "unconditional",
+                        "--json", str(tmp_path / "x.json"), "--png", str(tmp_path / "x.png")])
+
+
+def test_search_rule_variants_are_what_they_say():
+    from dizco_agent.config import Aggregate
+    from dizco_agent.planning.oracles import EngineImaginer
+    from dizco_agent.policy import LearnedImaginer
+    models = ablation_common.load_models("counter_circuit", tiny=True)
+    cfg = PlannerConfig(num_candidates=2, sims_per_candidate=1, partner_mode="unconditional",
+                        aggregate=Aggregate.MEAN, warm_start=True)
+    learned = ablation_common.build_agent(models, "counter_circuit", ablation_common.Variant(cfg), 12, 0)
+    engine = ablation_common.build_agent(models, "counter_circuit", ablation_common.Variant(
+        cfg, world_model="engine", engine_partner="bc_train"), 12, 0)
+    assert isinstance(learned.imaginer, LearnedImaginer) and isinstance(engine.imaginer, EngineImaginer)
+    assert engine.imaginer.partner.name == "bc_train" and engine.planner_cfg.warm_start
+    # bc_train reads featurized observations: the engine encodes the imagined states for it
+    from dizco_envs import overcooked_v0
+    from dizco_agent.planning.search import PartnerCondition
+    obs, _ = overcooked_v0.parallel_env(obs_type="lossless").reset(seed=0)
+    futures = engine.imaginer.imagine(obs["player_0"], np.zeros((2, 5), np.int64), PartnerCondition(), 2, seed=0)
+    assert futures.shape == (2, 2, 5, 20, 8, 5) and np.isfinite(futures).all()
+    with pytest.raises(ValueError, match="needs a training partner"):
+        ablation_common.build_agent(models, "counter_circuit", ablation_common.Variant(
+            cfg, world_model="engine", engine_partner="human_proxy"), 12, 0)
+
+
 def test_partner(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(registry, "training_population", lambda layout: list(MANIFEST))
     doc, printed = _run("partner", PLAY + ["--partners", "human_proxy", "--train-partners", "scripted_lazy"],
