@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 
 from baselines.policy import PolicyBase
+from dizco_agent.config import Aggregate
 from dizco_agent.planning.inverse_dynamics import InverseDynamics
 from dizco_agent.planning.oracles import EngineImaginer, GoToOnionProposer, RandomProposer
 from dizco_agent.planning.reward import PlaneReward
-from dizco_agent.config import Aggregate
 from dizco_agent.planning.search import PartnerCondition, choose, search
 from dizco_envs import overcooked_v0
 from dizco_envs.overcooked import Action, load_layout

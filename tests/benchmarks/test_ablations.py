@@ -116,8 +116,8 @@ def test_search_rule_variants_are_what_they_say():
     assert isinstance(learned.imaginer, LearnedImaginer) and isinstance(engine.imaginer, EngineImaginer)
     assert engine.imaginer.partner.name == "bc_train" and engine.planner_cfg.warm_start
     # bc_train reads featurized observations: the engine encodes the imagined states for it
-    from dizco_envs import overcooked_v0
     from dizco_agent.planning.search import PartnerCondition
+    from dizco_envs import overcooked_v0
     obs, _ = overcooked_v0.parallel_env(obs_type="lossless").reset(seed=0)
     futures = engine.imaginer.imagine(obs["player_0"], np.zeros((2, 5), np.int64), PartnerCondition(), 2, seed=0)
     assert futures.shape == (2, 2, 5, 20, 8, 5) and np.isfinite(futures).all()
