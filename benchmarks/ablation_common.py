@@ -116,10 +116,12 @@ class Variant:
 def build_agent(models: Models, layout: str, variant: Variant, steps: int, seed: int,
                 agent: str = "player_0", runtime: RuntimeConfig = RuntimeConfig(synchronous=True)) -> Policy:
     """A fresh one-kitchen agent; the heuristic proposers replace the learned one inside the search."""
-    from dizco_agent.planning.oracles import GoToOnionProposer, RandomProposer
+    from dizco_agent.planning.oracles import EngineImaginer, GoToOnionProposer, RandomProposer
     from dizco_agent.planning.proposer_only import ProposerOnlyPolicy
     if variant.proposer not in PROPOSERS:
         raise ValueError(f"unknown proposer {variant.proposer!r}; valid: {', '.join(PROPOSERS)}")
+    if variant.world_model not in WORLD_MODELS:
+        raise ValueError(f"unknown world model {variant.world_model!r}; valid: {', '.join(WORLD_MODELS)}")
     planner = replace(variant.planner, seed=seed)
     if variant.proposer == "proposer_only":
         return ProposerOnlyPolicy(layout, models.proposer, planner, runtime, agent=agent)
@@ -132,10 +134,7 @@ def build_agent(models: Models, layout: str, variant: Variant, steps: int, seed:
                                      cfg=InferenceConfig(horizon=steps, seed=seed))
     policy = DizcoPolicy(layout, models.world, models.proposer, planner, runtime, agent=agent, horizon=steps,
                          partner_inference=inference, oracle_partner=variant.oracle_partner)
-    if variant.world_model not in WORLD_MODELS:
-        raise ValueError(f"unknown world model {variant.world_model!r}; valid: {', '.join(WORLD_MODELS)}")
     if variant.world_model == "engine":
-        from dizco_agent.planning.oracles import EngineImaginer
         if variant.engine_partner is None or variant.engine_partner in HELD_OUT:
             raise ValueError(f"the engine world model imagines a copy of the partner, so it needs a training "
                              f"partner, not {variant.engine_partner!r} (held out: {', '.join(HELD_OUT)})")
