@@ -113,6 +113,13 @@ class Variant:
     engine_partner: str | None = None               # world_model "engine": the partner it imagines
 
 
+def check_engine_partner(name: str | None) -> None:
+    """The engine world model plans with a copy of its partner: that must be a training partner."""
+    if name is None or name in HELD_OUT:
+        raise ValueError(f"the engine world model imagines a copy of the partner, so it needs a training "
+                         f"partner, not {name!r} (held out: {', '.join(HELD_OUT)})")
+
+
 def build_agent(models: Models, layout: str, variant: Variant, steps: int, seed: int,
                 agent: str = "player_0", runtime: RuntimeConfig = RuntimeConfig(synchronous=True)) -> Policy:
     """A fresh one-kitchen agent; the heuristic proposers replace the learned one inside the search."""
@@ -135,9 +142,7 @@ def build_agent(models: Models, layout: str, variant: Variant, steps: int, seed:
     policy = DizcoPolicy(layout, models.world, models.proposer, planner, runtime, agent=agent, horizon=steps,
                          partner_inference=inference, oracle_partner=variant.oracle_partner)
     if variant.world_model == "engine":
-        if variant.engine_partner is None or variant.engine_partner in HELD_OUT:
-            raise ValueError(f"the engine world model imagines a copy of the partner, so it needs a training "
-                             f"partner, not {variant.engine_partner!r} (held out: {', '.join(HELD_OUT)})")
+        check_engine_partner(variant.engine_partner)
         copy = registry.load(variant.engine_partner, layout=layout, seed=seed + ENGINE_PARTNER_SEED)
         policy.imaginer = EngineImaginer(policy.layout, copy, horizon=steps)
     if variant.proposer == "go_to_onion":

@@ -19,8 +19,9 @@ from tqdm import tqdm
 
 from dizco_agent.config import Aggregate
 
-from .ablation_common import (HELD_OUT, PROPOSERS, WORLD_MODELS, Models, Variant, add_common, add_planner, fmt,
-                              hypotheses_for, new_figure, planner_from, play_cell, save_figure, training_partners)
+from .ablation_common import (HELD_OUT, PROPOSERS, WORLD_MODELS, Models, Variant, add_common, add_planner,
+                              check_engine_partner, fmt, hypotheses_for, new_figure, planner_from, play_cell,
+                              save_figure, training_partners)
 
 PARTNER_MODES = ("unconditional", "infer", "oracle")
 
@@ -254,11 +255,12 @@ def add_search_rule(p: argparse.ArgumentParser) -> None:
 
 
 def run_search_rule(args: argparse.Namespace, models: Models) -> dict:
-    if "engine" in args.world_models:
-        held = [p for p in args.partners if p in HELD_OUT]
-        if held:
-            raise SystemExit(f"error: the engine world model plans with a copy of the partner; {held} are held "
-                             f"out and must not be (pass --world-models learned, or training partners)")
+    if "engine" in args.world_models:          # before any cell plays, not an hour in
+        for partner in args.partners:
+            try:
+                check_engine_partner(partner)
+            except ValueError as e:
+                raise SystemExit(f"error: {e}; pass --world-models learned to evaluate with it") from None
     base = planner_from(args, models)
     hyps = hypotheses_for(args.layout, base)
     rows, jobs = [], []
