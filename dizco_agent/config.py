@@ -36,6 +36,15 @@ class DataConfig:
     episodes_per_shard: int = 20
     horizon: int = 400
     seed: int = 0
+    # Share of the ego's steps played by a uniformly random action instead of the expert's (the
+    # expert still labels them). Why: an expert's actions follow from the state, so a world model
+    # trained on its play alone can predict the future without reading the action plan (the
+    # shipped ones follow a replaced first action in 28% of windows); random steps break that link.
+    ego_epsilon: float = 0.0
+
+    def __post_init__(self):
+        if not 0.0 <= self.ego_epsilon <= 1.0:
+            raise ValueError(f"ego_epsilon must lie in [0, 1], got {self.ego_epsilon}")
 
 
 @dataclass(frozen=True)

@@ -19,8 +19,10 @@ static map channels are the layout's and are restored on load; values are small 
 - ``partner_action`` (E, T) uint8   the partner's action at t
 - ``reward``         (E, T) int16   team reward of the transition s_t -> s_{t+1}
 - ``timestep``       (E, T+1) int16
-- ``ego_expert``     (E, T) bool    DAgger data only: the expert chose the ego action (else the learner)
-- ``ego_label``      (E, T) uint8   DAgger data only: the expert's action at s_t (NO_LABEL: none)
+- ``ego_expert``     (E, T) bool    DAgger or ``ego_epsilon`` data only: the expert chose the ego action
+                                    (else the learner, or a random step)
+- ``ego_label``      (E, T) uint8   DAgger or ``ego_epsilon`` data only: the expert's action at s_t
+                                    (NO_LABEL: none)
 - ``partner_id``     (E,) int16;  ``ego_seat`` (E,) uint8;  ``episode`` (E,) int32 (index within the partner)
 - ``meta``           JSON string: layout, expert, partner name, horizon, channel order
 
@@ -106,6 +108,8 @@ def rollout_partner(cfg: DataConfig, partner_name: str, partner_id: int,
     chooses; the shard then records ``ego_expert`` (E, T) bool, True where the expert acted, and
     ``ego_label`` (E, T), the expert's action at each state it labelled: the steps it played, or
     (``learner.labels_every_step``) every step, the expert planning each state the learner met.
+    With ``cfg.ego_epsilon`` > 0 a random action replaces the expert's on that share of ego steps
+    (seeded per partner); the expert's own choice is kept as the label of every step.
     """
     from baselines import registry
     from dizco_envs.overcooked.observations import ObsType, encode
@@ -134,6 +138,7 @@ def rollout_partner(cfg: DataConfig, partner_name: str, partner_id: int,
     ego_label = np.full((n, t_max), NO_LABEL, np.uint8)
     if learner is not None:
         learner.begin(n, seed=base_seed + 2)
+    explore = np.random.default_rng(base_seed + 3) if cfg.ego_epsilon > 0 else None
     # A scripted expert plans only the kitchens it plays (its per-kitchen memory stays its own).
     plans_some = "only" in inspect.signature(expert.act_batch).parameters
 
@@ -160,6 +165,15 @@ def rollout_partner(cfg: DataConfig, partner_name: str, partner_id: int,
             a_e = np.where(played, a_l, a_x)
             ego_expert[:, t] = ~played
             ego_label[:, t] = np.where(played & (not shadow), NO_LABEL, a_x)
+        if explore is not None:
+            chosen = np.asarray(a_e, np.int64)
+            random_step = explore.random(n) < cfg.ego_epsilon
+            a_e = np.where(random_step, explore.integers(0, len(Action), n), chosen)
+            if random_step.any() and hasattr(expert, "overridden"):
+                expert.overridden(a_e[random_step], np.flatnonzero(random_step))
+            ego_expert[:, t] &= ~random_step
+            ego_label[:, t] = np.where(ego_label[:, t] == NO_LABEL, chosen, ego_label[:, t]) if learner is None \
+                else ego_label[:, t]
         a_p = partner.act_batch(views[partner.obs_type][rows, 1 - seat])
         joint[rows, seat], joint[rows, 1 - seat] = a_e, a_p
         ego_a[:, t], partner_a[:, t] = a_e, a_p
@@ -176,7 +190,7 @@ def rollout_partner(cfg: DataConfig, partner_name: str, partner_id: int,
             "timestep": np.broadcast_to(np.arange(t_max + 1, dtype=np.int16), (n, t_max + 1)).copy(),
             "partner_id": np.full(n, partner_id, np.int16), "ego_seat": seat.astype(np.uint8),
             "episode": rows.astype(np.int32), "meta": np.array(json.dumps(meta)),
-            **({} if learner is None else {"ego_expert": ego_expert, "ego_label": ego_label})}
+            **({} if learner is None and explore is None else {"ego_expert": ego_expert, "ego_label": ego_label})}
 
 
 def _write_atomic(path: Path, data: dict[str, np.ndarray] | str) -> None:
@@ -208,7 +222,8 @@ def _check_config(folder: Path, cfg: DataConfig, entries) -> None:
     path = folder / "config.json"
     if path.exists():
         old = json.loads(path.read_text())
-        if old.get("config") != doc["config"]:
+        # A field added since the folder was written had its default value then.
+        if {**asdict(DataConfig()), **old.get("config", {})} != doc["config"]:
             raise ValueError(f"{folder} holds data made with another config ({old.get('config')}); "
                              f"use another --out or remove it")
         known = {p["name"]: p["partner_id"] for p in old.get("partners", [])}

@@ -157,3 +157,33 @@ def test_concat_joins_episodes_and_refuses_other_window_shapes(data):
                                   train.batch(np.arange(len(train)))["future"])
     with pytest.raises(ValueError, match="differ in layout, episode length or window shape"):
         WindowDataset.concat([train, WindowDataset(folder, horizon=5, history=1)])
+
+
+def test_ego_epsilon_plays_random_steps_and_keeps_the_experts_labels(tmp_path):
+    cfg = DataConfig(**{**CFG.__dict__, "ego_epsilon": 0.5, "episodes_per_partner": 2, "episodes_per_shard": 2})
+    generate(cfg, out=tmp_path, partners=["scripted_lazy"], progress=False)
+    z = np.load(tmp_path / "p000_s000.npz")
+    played, label, expert = z["ego_action"], z["ego_label"], z["ego_expert"]
+    assert label.shape == played.shape and (label < 6).all()          # the expert labelled every step
+    np.testing.assert_array_equal(played[expert], label[expert])       # its own steps are its choice
+    assert 0.35 < (~expert).mean() < 0.65                              # about half were random
+    assert (played[~expert] != label[~expert]).mean() > 0.6            # and mostly another action
+    # The world model sees what was played, the proposer (expert_labels) what the expert chose.
+    w = WindowDataset(tmp_path, horizon=8, history=0)
+    wl = WindowDataset(tmp_path, horizon=8, history=0, expert_labels=True)
+    assert len(w) == len(wl) > 0
+    np.testing.assert_array_equal(w[0]["ego_actions"], played[0, :8])
+    np.testing.assert_array_equal(wl[0]["ego_actions"], label[0, :8])
+    # Plain data keeps its format: no label arrays.
+    generate(CFG, out=tmp_path / "plain", partners=["scripted_lazy"], progress=False)
+    assert "ego_label" not in np.load(tmp_path / "plain" / "p000_s000.npz").files
+    with pytest.raises(ValueError, match="ego_epsilon"):
+        DataConfig(ego_epsilon=1.5)
+
+
+def test_a_folder_written_before_a_new_config_field_still_resumes(tmp_path):
+    generate(CFG, out=tmp_path, partners=["scripted_lazy"], progress=False)
+    doc = json.loads((tmp_path / "config.json").read_text())
+    del doc["config"]["ego_epsilon"]                                    # as written by an older version
+    (tmp_path / "config.json").write_text(json.dumps(doc))
+    assert generate(CFG, out=tmp_path, partners=["scripted_lazy"], progress=False)["generated_steps"] == 0
