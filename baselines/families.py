@@ -53,9 +53,15 @@ def _mep_population(layout: str) -> list[PPOConfig]:
                     entropy_pool="mep_members", entropy_alpha=0.01) for s in MEP_SEEDS]
 
 
+# The best response's budget: on counter circuit its return with the pool was still climbing
+# steeply at 5M samples (55 over the last 100k), so it trains 15M there (about an hour).
+MEP_BR_STEPS = {"counter_circuit": 15_000_000, "multi_strategy": 5_000_000}
+
+
 def _mep(layout: str) -> list[PPOConfig]:
     return _mep_population(layout) + [replace(BASE, layout=layout, name="mep", seed=300, partners="mep_pool",
-                                              prioritized_beta=3.0, total_steps=5_000_000, snapshots=(1.0,))]
+                                              prioritized_beta=3.0, total_steps=MEP_BR_STEPS.get(layout, 5_000_000),
+                                              snapshots=(1.0,))]
 
 
 COMEDI_SEEDS = (0, 1, 2)

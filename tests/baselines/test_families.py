@@ -30,3 +30,21 @@ def test_comedi_members_after_the_first_start_competent():
 def test_expert_warm_start_per_layout():
     assert FAMILIES["expert"].configs("counter_circuit")[0].init_from == "fcp"
     assert FAMILIES["expert"].configs("multi_strategy")[0].init_from == "ppo_bc"
+
+
+@pytest.mark.parametrize("layout", ["counter_circuit", "multi_strategy"])
+def test_every_shipped_ppo_checkpoint_is_what_its_family_command_rebuilds(layout):
+    """The family command is the rebuild recipe: a shipped actor made with another budget or seed
+    (trained by hand, say) would not be reproduced by it."""
+    import json
+    from pathlib import Path
+
+    from baselines.ppo import CHECKPOINTS, command_line
+    checked = 0
+    for family in FAMILIES.values():
+        for cfg in family.configs(layout):
+            meta = Path(CHECKPOINTS / layout / f"{cfg.name}.json")
+            if meta.exists():
+                assert json.loads(meta.read_text())["command"] == command_line(cfg), cfg.name
+                checked += 1
+    assert checked >= 10
