@@ -36,12 +36,18 @@ def _selfplay(layout: str) -> list[PPOConfig]:
     return [replace(BASE, layout=layout, name=f"sp_s{s}", seed=s, total_steps=steps) for s in SELFPLAY_SEEDS]
 
 
-def _vs_pool(name: str, pool: str, steps: int, seed: int = 100) -> Callable[[str], list[PPOConfig]]:
+def _vs_pool(name: str, pool: str, steps: int | dict[str, int], seed: int = 100) -> Callable[[str], list[PPOConfig]]:
+    """One best response to ``pool``; ``steps`` is its budget, or a budget per layout."""
     def configs(layout: str) -> list[PPOConfig]:
-        return [replace(BASE, layout=layout, name=name, seed=seed, partners=pool, total_steps=steps,
+        budget = steps[layout] if isinstance(steps, dict) else steps
+        return [replace(BASE, layout=layout, name=name, seed=seed, partners=pool, total_steps=budget,
                         snapshots=(1.0,))]
     return configs
 
+
+# GAMMA-HA's budget: on counter circuit its return with the VAE's partners was still rising at 5M
+# samples (12-18), so it trains 15M there.
+GAMMA_HA_STEPS = {"counter_circuit": 15_000_000, "multi_strategy": 5_000_000}
 
 MEP_SEEDS = (0, 1, 2)
 MEP_STEPS = 4_000_000
@@ -53,14 +59,14 @@ def _mep_population(layout: str) -> list[PPOConfig]:
                     entropy_pool="mep_members", entropy_alpha=0.01) for s in MEP_SEEDS]
 
 
-# The best response's budget: on counter circuit its return with the pool was still climbing
-# steeply at 5M samples (55 over the last 100k), so it trains 15M there (about an hour).
-MEP_BR_STEPS = {"counter_circuit": 15_000_000, "multi_strategy": 5_000_000}
+# The best response's budget: at 5M samples its return with the pool was still climbing (counter
+# circuit 48, multi-strategy 26-44); at 15M (30 min on one core) it is 84 and 89.
+MEP_BR_STEPS = 15_000_000
 
 
 def _mep(layout: str) -> list[PPOConfig]:
     return _mep_population(layout) + [replace(BASE, layout=layout, name="mep", seed=300, partners="mep_pool",
-                                              prioritized_beta=3.0, total_steps=MEP_BR_STEPS.get(layout, 5_000_000),
+                                              prioritized_beta=3.0, total_steps=MEP_BR_STEPS,
                                               snapshots=(1.0,))]
 
 
@@ -101,7 +107,7 @@ FAMILIES: dict[str, Family] = {
                     _vs_pool("gamma", "gamma_vae", 5_000_000, seed=600)),
     "gamma_ha": Family("GAMMA-HA: best response to the VAE fine-tuned on human train chunks (multi_strategy: the "
                        "human-like partners), z from their posteriors; needs baselines.gamma train --ha first",
-                       _vs_pool("gamma_ha", "gamma_vae_ha", 5_000_000, seed=601)),
+                       _vs_pool("gamma_ha", "gamma_vae_ha", GAMMA_HA_STEPS, seed=601)),
     "comedi": Family(f"CoMeDi-style: {len(COMEDI_SEEDS)} members minimising cross-play with earlier ones "
                      "(with mixed play), then the best response to their checkpoints", _comedi),
     "mep": Family(f"MEP: {len(MEP_SEEDS)} members with the population-entropy bonus, then the prioritized "
