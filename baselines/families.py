@@ -45,6 +45,11 @@ def _vs_pool(name: str, pool: str, steps: int | dict[str, int], seed: int = 100)
     return configs
 
 
+# FCP's budget: counter circuit's stays 5M (its FCP is that layout's expert's warm start); on
+# multi-strategy the return with the pool was 26-49 at 5M, and MEP's best response there gained
+# most from 15M.
+FCP_STEPS = {"counter_circuit": 5_000_000, "multi_strategy": 15_000_000}
+
 # GAMMA-HA's budget: on counter circuit its return with the VAE's partners was still rising at 5M
 # samples (12-18), so it trains 15M there.
 GAMMA_HA_STEPS = {"counter_circuit": 15_000_000, "multi_strategy": 5_000_000}
@@ -114,7 +119,7 @@ FAMILIES: dict[str, Family] = {
                   "best response to their init/mid/final checkpoints", _mep),
     "selfplay": Family(f"{len(SELFPLAY_SEEDS)} self-play seeds x 5-8M samples (~7-11 min each)", _selfplay),
     "fcp": Family("FCP: best response to the self-play seeds' init/mid/final checkpoints",
-                  _vs_pool("fcp", "fcp_pool", 5_000_000)),
+                  _vs_pool("fcp", "fcp_pool", FCP_STEPS)),
     "ppo_bc": Family("PPO_BC (Carroll et al. 2019): best response to bc_train", _vs_pool("ppo_bc", "bc_train", 4_000_000)),
     "expert": Family("the expert cooperator: best response to the whole training population, warm-started from "
                      "FCP (multi_strategy: PPO_BC; needs that family) with prioritized partner sampling, sparse reward",
