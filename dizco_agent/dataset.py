@@ -172,8 +172,8 @@ def rollout_partner(cfg: DataConfig, partner_name: str, partner_id: int,
             if random_step.any() and hasattr(expert, "overridden"):
                 expert.overridden(a_e[random_step], np.flatnonzero(random_step))
             ego_expert[:, t] &= ~random_step
-            ego_label[:, t] = np.where(ego_label[:, t] == NO_LABEL, chosen, ego_label[:, t]) if learner is None \
-                else ego_label[:, t]
+            if learner is None:          # else the DAgger branch above already set this step's labels
+                ego_label[:, t] = chosen
         a_p = partner.act_batch(views[partner.obs_type][rows, 1 - seat])
         joint[rows, seat], joint[rows, 1 - seat] = a_e, a_p
         ego_a[:, t], partner_a[:, t] = a_e, a_p

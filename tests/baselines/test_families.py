@@ -37,13 +37,12 @@ def test_every_shipped_ppo_checkpoint_is_what_its_family_command_rebuilds(layout
     """The family command is the rebuild recipe: a shipped actor made with another budget or seed
     (trained by hand, say) would not be reproduced by it."""
     import json
-    from pathlib import Path
 
     from baselines.ppo import CHECKPOINTS, command_line
     checked = 0
     for family in FAMILIES.values():
         for cfg in family.configs(layout):
-            meta = Path(CHECKPOINTS / layout / f"{cfg.name}.json")
+            meta = CHECKPOINTS / layout / f"{cfg.name}.json"
             if meta.exists():
                 assert json.loads(meta.read_text())["command"] == command_line(cfg), cfg.name
                 checked += 1
