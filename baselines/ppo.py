@@ -37,6 +37,9 @@ from .neural import ActorMeta, MlpActor, save_actor
 
 CHECKPOINTS = Path(__file__).resolve().parent / "checkpoints"
 RUNS = Path("runs")
+# The progress log's clock column: seconds since the epoch when the rollout ended (not elapsed
+# time, which ``wall_seconds`` derives). Logs before the rename called it "wall_s".
+UNIX_TIME = "unix_time"
 
 
 @dataclass(frozen=True)
@@ -168,7 +171,7 @@ class Progress(BaseCallback):
         with self.log.open("a", newline="") as f:
             w = csv.writer(f)
             if new_file:
-                w.writerow(["timesteps", "mean_sparse_return", "shaped_coef", "wall_s"])
+                w.writerow(["timesteps", "mean_sparse_return", "shaped_coef", UNIX_TIME])
             w.writerow([self.num_timesteps, round(self.mean_return(), 3),
                         round(self.training_env.get_attr("shaped_coef")[0], 4), round(time.time(), 1)])
 
@@ -262,7 +265,10 @@ def wall_seconds(csv_path: Path) -> float | None:
     if not csv_path.exists():
         return None
     rows = list(csv.DictReader(csv_path.open()))
-    return round(float(rows[-1]["wall_s"]) - float(rows[0]["wall_s"]), 1) if len(rows) > 1 else 0.0
+    if len(rows) < 2:
+        return 0.0
+    column = UNIX_TIME if UNIX_TIME in rows[0] else "wall_s"    # logs written before the rename
+    return round(float(rows[-1][column]) - float(rows[0][column]), 1)
 
 
 def plot_curve(csv_path: Path, png: Path, title: str) -> None:

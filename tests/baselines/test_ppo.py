@@ -100,3 +100,14 @@ def test_checkpoint_errors(tmp_dirs):
         load_actor(stem)
     with pytest.raises(CheckpointError, match="missing"):
         load_actor(stem.parent / "nothing_here")
+
+
+@pytest.mark.parametrize("column", [ppo.UNIX_TIME, "wall_s"])
+def test_wall_seconds_is_the_span_of_the_logs_clock(tmp_path, column):
+    """The log's clock column is a Unix time; the recorded wall time is its last minus first row
+    (logs written before the column was renamed read the same)."""
+    log = tmp_path / "progress.csv"
+    log.write_text(f"timesteps,mean_sparse_return,shaped_coef,{column}\n"
+                   "100,0.0,1.0,1797000000.0\n200,5.0,0.5,1797000090.5\n")
+    assert ppo.wall_seconds(log) == 90.5
+    assert ppo.final_return(log) == 5.0
