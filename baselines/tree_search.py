@@ -15,6 +15,9 @@ the root child with the best ``lower`` value (ties: higher ``upper``, then lower
 ``lane_change_cost`` makes the planner prefer following a slower car to overtaking it (merge-v0's
 own lane-change penalty, 0.05 before normalisation, is smaller than one step of the speed
 reward, so the unmodified planner overtakes whenever it can - see ``dizco_agent.driving.dataset``).
+``keep_lane`` forbids lane changes outright: behind a slower car the planner can only brake,
+which is what a driver boxed in by traffic must do (expert data with such episodes teaches a
+two-vehicle world model that braking is an answer to a car ahead, not only overtaking).
 
 How episode ends are valued (the tail credited after a terminal node, per remaining step):
 
@@ -49,6 +52,7 @@ class TreeSearchConfig:
     partner_action: int = IDLE         # assumed action of the other learned agents in the look-ahead
     reuse_subtree: bool = False        # keep the played branch for the next decision (rl-agents "subtree")
     lane_change_cost: float = 0.0      # subtracted from the planned vehicle's reward per lane change (a preference)
+    keep_lane: bool = False            # the planned vehicle may not change lanes at all (a constraint)
 
     def __post_init__(self):
         n = len(ACTIONS)
@@ -116,7 +120,8 @@ class OptimisticPlanner:
 
     def _expand(self, node: _Node, vehicle: int, horizon: int) -> None:
         for a in node.state.available_actions(vehicle):
-            node.children[a] = self._step(node, vehicle, a, horizon)
+            if not (self.cfg.keep_lane and a in LANE_CHANGES):        # IDLE is always available
+                node.children[a] = self._step(node, vehicle, a, horizon)
         self.expansions += 1
 
     @staticmethod

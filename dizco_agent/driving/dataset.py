@@ -68,6 +68,7 @@ class ExpertDataConfig:
     budget: int = 75                   # tree-search simulated steps per decision
     gamma: float = 0.7
     lane_change_cost: float = 0.0      # > 0: the expert follows a slower car rather than overtake (module doc)
+    keep_lane_frac: float = 0.0        # share of episodes in which the expert may not change lanes (module doc)
     target_speeds: tuple[float, ...] = TARGET_SPEEDS   # the ego's FASTER / SLOWER grid (merge-v0: 20, 25, 30)
     seed: int = 0
 
@@ -77,19 +78,32 @@ class ExpertDataConfig:
         if self.n_vehicles < 2:
             raise ValueError(f"expert episodes need n_vehicles >= 2 (an ego and a neighbour), got {self.n_vehicles}")
         self.expert_config()                                            # validates budget, gamma, cost
+        if not 0.0 <= self.keep_lane_frac <= 1.0:
+            raise ValueError(f"keep_lane_frac must be in [0, 1], got {self.keep_lane_frac!r}")
         MergeConfig(target_speeds=self.target_speeds)                   # validates the speed grid
 
-    def expert_config(self) -> TreeSearchConfig:
-        return TreeSearchConfig(budget=self.budget, gamma=self.gamma, lane_change_cost=self.lane_change_cost)
+    def expert_config(self, keep_lane: bool = False) -> TreeSearchConfig:
+        return TreeSearchConfig(budget=self.budget, gamma=self.gamma, lane_change_cost=self.lane_change_cost,
+                                keep_lane=keep_lane)
+
+    def keeps_lane(self, index: int) -> bool:
+        """Whether episode ``index`` is a keep-lane one: a draw of its own seed, so a resumed or
+        extended collection makes the same choice for it."""
+        if self.keep_lane_frac <= 0.0:
+            return False
+        return bool(np.random.default_rng([self.seed + index, 7]).random() < self.keep_lane_frac)
 
 
 def play_episode(cfg: ExpertDataConfig, index: int, expert: TreeSearchExpert | None = None) -> dict[str, np.ndarray]:
-    """One expert episode: ``states`` (T+1, N, 7), ``actions`` (T,), ``rewards`` (T,), ``end``, ``seed``."""
+    """One expert episode: ``states`` (T+1, N, 7), ``actions`` (T,), ``rewards`` (T,), ``end``, ``seed``,
+    ``keep_lane``. ``expert`` (reused across episodes) is ignored in a keep-lane episode."""
     env = highway_merge_v0.parallel_env(n_vehicles=cfg.n_vehicles, idm_vehicles="others",
                                         ramp_vehicle=cfg.ramp_vehicle, horizon=cfg.horizon,
                                         randomize_ego=cfg.randomize_ego, traffic_speed=cfg.traffic_speed,
                                         target_speeds=cfg.target_speeds)
-    expert = expert or TreeSearchExpert(cfg.expert_config())
+    keep_lane = cfg.keeps_lane(index)
+    if keep_lane or expert is None:
+        expert = TreeSearchExpert(cfg.expert_config(keep_lane))
     expert.reset()
     seed = cfg.seed + index
     env.reset(seed=seed)
@@ -105,7 +119,7 @@ def play_episode(cfg: ExpertDataConfig, index: int, expert: TreeSearchExpert | N
             end = "crash" if infos[EGO]["crashed"] else "finish"
     return {"states": np.asarray(states, np.float32), "actions": np.asarray(actions, np.int64),
             "rewards": np.asarray(rewards, np.float32), "end": np.asarray(end), "seed": np.asarray(seed),
-            "ramp_start": np.asarray(env.scenario.ramp_start)}
+            "ramp_start": np.asarray(env.scenario.ramp_start), "keep_lane": np.asarray(keep_lane)}
 
 
 def _episode_path(out: Path, k: int) -> Path:
@@ -127,6 +141,7 @@ def collect(out_dir: str | Path, cfg: ExpertDataConfig = ExpertDataConfig(), pro
         old.setdefault("traffic_speed", list(MergeConfig.traffic_speed))   # data made before the fields existed
         old.setdefault("lane_change_cost", 0.0)
         old.setdefault("target_speeds", list(TARGET_SPEEDS))
+        old.setdefault("keep_lane_frac", 0.0)
         if old != want:
             raise ValueError(f"{out} holds expert data made with {old}, not {want}; use another folder")
     _write_json(manifest, {"config": asdict(cfg), "format": "one npz per episode (see dizco_agent.driving.dataset)"})
@@ -225,6 +240,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--budget", type=int, default=d.budget)
     p.add_argument("--gamma", type=float, default=d.gamma)
     p.add_argument("--lane-change-cost", type=float, default=d.lane_change_cost)
+    p.add_argument("--keep-lane-frac", type=float, default=d.keep_lane_frac,
+                   help="share of episodes in which the expert may not change lanes (it brakes behind slower cars)")
     p.add_argument("--target-speeds", type=float, nargs="+", default=list(d.target_speeds), metavar="V",
                    help="m/s grid of the expert's FASTER / SLOWER (merge-v0: 20 25 30)")
     p.add_argument("--seed", type=int, default=d.seed)
@@ -233,7 +250,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg = ExpertDataConfig(episodes=a.episodes, n_vehicles=a.n_vehicles, ramp_vehicle=a.ramp_vehicle,
                                randomize_ego=not a.fixed_ego, traffic_speed=tuple(a.traffic_speed), horizon=a.horizon, budget=a.budget,
-                               gamma=a.gamma, lane_change_cost=a.lane_change_cost,
+                               gamma=a.gamma, lane_change_cost=a.lane_change_cost, keep_lane_frac=a.keep_lane_frac,
                                target_speeds=tuple(a.target_speeds), seed=a.seed)
         out = collect(a.out, cfg, progress=not a.no_progress)
     except ValueError as e:

@@ -86,6 +86,34 @@ def test_lane_change_cost_lowers_only_lane_change_rewards():
         assert costly.root.children[a].reward == pytest.approx(want)
 
 
+def test_keep_lane_planner_never_simulates_a_lane_change():
+    env = highway_merge_v0.parallel_env(n_vehicles=3, idm_vehicles="others")
+    env.reset(seed=2)
+    free, boxed = OptimisticPlanner(TreeSearchConfig(budget=25)), OptimisticPlanner(TreeSearchConfig(budget=25, keep_lane=True))
+    free.plan(env.scenario, 0)
+    plan = boxed.plan(env.scenario, 0)
+    assert 0 in free.root.children                                     # LANE_LEFT is available here
+    stack, seen = [boxed.root], set()
+    while stack:
+        node = stack.pop()
+        seen |= set(node.children)
+        stack.extend(node.children.values())
+    assert seen and not seen & {0, 2} and not set(plan) & {0, 2}
+
+
+def test_keep_lane_episodes_are_a_seeded_share(tmp_path):
+    cfg = ds.ExpertDataConfig(episodes=200, keep_lane_frac=0.5, seed=3)
+    picks = [cfg.keeps_lane(k) for k in range(200)]
+    assert 70 < sum(picks) < 130 and picks == [cfg.keeps_lane(k) for k in range(200)]
+    assert not any(ds.ExpertDataConfig(keep_lane_frac=0.0).keeps_lane(k) for k in range(50))
+    with pytest.raises(ValueError, match="keep_lane_frac"):
+        ds.ExpertDataConfig(keep_lane_frac=1.5)
+    one = ds.ExpertDataConfig(episodes=1, budget=5, horizon=3, keep_lane_frac=1.0)
+    ds.collect(tmp_path, one, progress=False)
+    ep = ds.load_episodes(tmp_path)[0]
+    assert bool(ep["keep_lane"]) and not set(ep["actions"].tolist()) & {0, 2}
+
+
 @pytest.mark.parametrize("kwargs, message", [({"budget": 4}, "budget"), ({"gamma": 1.0}, "gamma"),
                                              ({"crash_value": -1}, "crash_value"), ({"partner_action": 7}, "partner"),
                                              ({"lane_change_cost": 2.0}, "lane_change_cost")])
