@@ -76,6 +76,10 @@ def _mep(layout: str) -> list[PPOConfig]:
 
 
 COMEDI_SEEDS = (0, 1, 2)
+# The best response samples the members it does worst with (MEP's prioritization) for MEP's 15M
+# samples: sampling the pool uniformly for 5M, its return with the pool plateaued at 30-35 on
+# counter circuit from 3M on; prioritized it reaches 102 at 15M.
+COMEDI_BR_STEPS = 15_000_000
 
 
 def _comedi(layout: str) -> list[PPOConfig]:
@@ -88,7 +92,7 @@ def _comedi(layout: str) -> list[PPOConfig]:
                        xp_min_pool="comedi_members", xp_coef=0.5, init_from="comedi_s0" if s else "")
                for s in COMEDI_SEEDS]
     return members + [replace(BASE, layout=layout, name="comedi", seed=500, partners="comedi_pool",
-                              total_steps=5_000_000, snapshots=(1.0,))]
+                              prioritized_beta=3.0, total_steps=COMEDI_BR_STEPS, snapshots=(1.0,))]
 
 
 # The expert's starting policy. Trained from scratch against the 24 partners (8M samples) the
