@@ -54,6 +54,7 @@ class Method:
     description: str
     paper_key: str | None
     factory: Callable[[str, int], Policy | None]   # (layout, seed) -> a fresh player, None if not shipped
+    default: bool = True                           # in the main job's table (off: run it with --methods)
 
 
 def _shipped(policy_name: str) -> Callable[[str, int], Policy | None]:
@@ -64,13 +65,13 @@ def _shipped(policy_name: str) -> Callable[[str, int], Policy | None]:
     return make
 
 
-def _dizco(mode: str) -> Callable[[str, int], Policy | None]:
+def _dizco(mode: str, **overrides) -> Callable[[str, int], Policy | None]:
     def make(layout: str, seed: int) -> Policy | None:
         from dizco_agent.policy import CHECKPOINTS, DizcoPolicy
         if not (CHECKPOINTS / layout / "world_model.json").exists():
             return None
         return _Batched(lambda: DizcoPolicy.from_pretrained(layout, partner_mode=mode, synchronous=True,
-                                                            seed=seed))
+                                                            seed=seed, **overrides))
     return make
 
 
@@ -107,6 +108,10 @@ class _Batched:
 METHODS: tuple[Method, ...] = (
     Method("dizco_infer", "DiZCo, partner inferred online from recent history", "dizco", _dizco("infer")),
     Method("dizco_uncond", "DiZCo, unconditional world model (dropped partner id)", "dizco", _dizco("unconditional")),
+    # The paper's offline search budget; the shipped default is its real-time one (I = 5, J = 2).
+    # About 2.5x the planning time, so not in the main job: --methods dizco_i10_j5.
+    Method("dizco_i10_j5", "DiZCo with partner inference and the paper's offline search, I = 10, J = 5", "dizco",
+           _dizco("infer", num_candidates=10, sims_per_candidate=5), default=False),
     Method("proposer_only", "the action proposal model alone (no world model, no search)", "proposer_only",
            _proposer_only),
     Method("gamma_ha", "GAMMA-style: PPO vs partners sampled from the human-adapted VAE", "gamma_ha",
@@ -180,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--episodes", type=int, default=5, help="episodes per seat (10 per cell)")
     parser.add_argument("--layouts", nargs="+", default=list(LAYOUTS), choices=LAYOUTS)
-    parser.add_argument("--methods", nargs="+", default=[m.name for m in METHODS],
+    parser.add_argument("--methods", nargs="+", default=[m.name for m in METHODS if m.default],
                         choices=[m.name for m in METHODS])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", type=Path)

@@ -90,3 +90,17 @@ def test_population_scores_use_the_training_manifest_only(tmp_path, capsys):
     assert "| fcp |" in capsys.readouterr().out
     with pytest.raises(SystemExit, match="not shipped"):
         population_scores.main(["--layout", "multi_strategy", "--policies", "no_such_policy"])
+
+
+def test_zsc_table_paper_search_budget_row_is_opt_in():
+    """The paper's offline budget (I = 10, J = 5) is a row of its own, left out of the main job."""
+    from benchmarks import zsc_table
+    method = next(m for m in zsc_table.METHODS if m.name == "dizco_i10_j5")
+    assert not method.default and method.paper_key == "dizco"
+    player = method.factory("counter_circuit", 3)
+    agent = player.make()
+    assert (agent.planner_cfg.num_candidates, agent.planner_cfg.sims_per_candidate) == (10, 5)
+    assert agent.planner_cfg.partner_mode == "infer" and agent.planner_cfg.seed == 3
+    agent.close()
+    defaults = [m.name for m in zsc_table.METHODS if m.default]
+    assert "dizco_i10_j5" not in defaults and "dizco_infer" in defaults
