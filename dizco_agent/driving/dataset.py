@@ -22,6 +22,11 @@ command and steps as the shipped one) did brake, but too late for a ramp car
 merging at 17.5 m/s (an MDPVehicle cannot go below 20 m/s) and it no longer swerved: composed,
 it crashed in 30% of ``benchmarks.driving``'s 20 episodes at N = 2 (shipped model: 10%) and 85%
 at N = 4 (75%), so the shipped data keeps the default 0.
+``keep_lane_frac`` (``--keep-lane-frac 0.5``) instead forbids lane changes in a seeded share of
+the episodes (``TreeSearchConfig.keep_lane``), keeping the overtaking of the rest: the expert
+braked in 301 of 4,219 such decisions, and a model trained on them brakes behind a slow car, but
+composed it still changes lane into a car beside it (``benchmarks.driving_probe``; README), so
+the shipped data keeps 0 here too.
 
 Crashes: an episode where the expert crashed is kept on disk (``end = "crash"``) but, by
 default, left out of the training windows - the world model imitates the expert's safe

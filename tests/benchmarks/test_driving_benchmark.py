@@ -62,3 +62,16 @@ def test_idm_row_is_highway_env_driving():
 def test_bad_arguments(argv, message, capsys):
     assert driving.main(argv + ["--no-progress"]) == 2
     assert message in capsys.readouterr().err
+
+
+def test_driving_probe_reads_what_the_shipped_model_predicts(tmp_path, capsys):
+    from benchmarks import driving_probe
+    out = tmp_path / "probe.json"
+    assert driving_probe.main(["--samples", "8", "--json", str(out)]) == 0
+    rows = {r["scene"]: r for r in json.loads(out.read_text())["rows"]}
+    assert [rows[s]["others"] for s in ("unconditional", "ahead", "beside", "composed")] == [0, 1, 1, 2]
+    assert all(0.0 <= r["left_lane"] <= 1.0 and 0.0 <= r["braked"] <= 1.0 for r in rows.values())
+    # The shipped model swerves round a slow car ahead and stays in lane with a car beside.
+    assert rows["ahead"]["left_lane"] > rows["unconditional"]["left_lane"]
+    assert rows["beside"]["left_lane"] < rows["ahead"]["left_lane"]
+    assert "composed" in capsys.readouterr().out
