@@ -20,7 +20,6 @@ import argparse
 import json
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from dizco_agent.config import SamplerConfig
