@@ -114,8 +114,9 @@ FAMILIES: dict[str, Family] = {
     "gamma": Family("GAMMA (Liang et al. 2024): best response to partners sampled from the population VAE "
                     "(z ~ N(0, I)); needs python -m baselines.gamma data / train first",
                     _vs_pool("gamma", "gamma_vae", 5_000_000, seed=600)),
-    "gamma_ha": Family("GAMMA-HA: best response to the VAE fine-tuned on human train chunks (multi_strategy: the "
-                       "human-like partners), z from their posteriors; needs baselines.gamma train --ha first",
+    "gamma_ha": Family("GAMMA-HA: best response to the VAE fine-tuned on human train chunks (multi_strategy: "
+                       "bc_train's), z from their posteriors; needs baselines.gamma train --ha first (multi_strategy: "
+                       "with --ha-stand-ins bc_train)",
                        _vs_pool("gamma_ha", "gamma_vae_ha", GAMMA_HA_STEPS, seed=601)),
     "comedi": Family(f"CoMeDi-style: {len(COMEDI_SEEDS)} members minimising cross-play with earlier ones "
                      "(with mixed play), then the best response to their checkpoints", _comedi),

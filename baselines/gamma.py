@@ -13,8 +13,10 @@ use z before the prior pulls the posteriors together (against posterior collapse
 GAMMA draws z ~ N(0, I) for every partner episode. GAMMA-HA fine-tunes the model on human TRAIN
 chunks mixed 50/50 with population chunks and draws z from the aggregated posterior of those
 human chunks (a stored chunk posterior picked at random, then sampled), steering partners
-towards human-like play. Multi-Strategy has no human data, so there HA means the human-like
-partners' chunks (bc_train and the scripted styles), and the metadata says so.
+towards human-like play. Multi-Strategy has no human data, so there HA means the chunks of
+human-like training partners (``--ha-stand-ins``: by default bc_train and the scripted styles;
+the shipped model uses bc_train alone, the BC of the human train games, because with the scripted
+styles' 688 of 800 chunks its cooperator scored 0 with bc_train), and the metadata says so.
 
 Cooperators are ordinary PPO runs against ``load_gamma_partner`` (families ``gamma``, ``gamma_ha``).
 """
@@ -69,6 +71,9 @@ class GammaVAEConfig:
     lr: float = 1e-3
     ha_lr: float = 3e-4
     human_frac: float = 0.5         # HA: share of each batch from human (or human-like) chunks
+    # HA on a layout without human data: the training partners whose chunks stand in for human
+    # ones; empty = every human-like partner (bc_train and the scripted styles).
+    ha_stand_ins: tuple[str, ...] = ()
     val_frac: float = 0.1
     seed: int = 0
     eval_every: int = 200
@@ -288,7 +293,7 @@ def train(cfg: GammaVAEConfig, progress: bool = True) -> Path:
     """Train (or resume) gamma_vae / gamma_vae_ha and export it; returns the checkpoint stem."""
     from tqdm import tqdm
     torch.set_num_threads(cfg.torch_threads)
-    sets, data_summary = gd.training_sets(cfg.layout, cfg.ha, cfg.val_frac, cfg.seed)
+    sets, data_summary = gd.training_sets(cfg.layout, cfg.ha, cfg.val_frac, cfg.seed, cfg.ha_stand_ins)
     run_dir = gd.data_dir(cfg.layout)
     run_dir.mkdir(parents=True, exist_ok=True)
     state_path = run_dir / f"{cfg.name}_train.pt"

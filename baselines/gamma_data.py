@@ -14,7 +14,8 @@ from it. Its data here comes from two sources:
   into training, so ``human_chunks`` refuses any other split and re-checks every game it loads.
 
 Multi-Strategy has no human data (its grid differs, nothing transfers), so its HA variant uses
-the population chunks of the human-like partners (``human_like_names``) instead.
+the population chunks of human-like partners (``human_like_names``, or the ``stand_ins`` among
+them) instead.
 
 The run files of a GAMMA build live under ``runs/<layout>/gamma/``: the chunk files, the resumable
 training states and the loss curves (``save_state``, ``plot_losses``).
@@ -289,8 +290,14 @@ def split(n: int, val_frac: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
     return np.sort(perm[k:]), np.sort(perm[:k])
 
 
-def training_sets(layout: str, ha: bool, val_frac: float, seed: int) -> tuple[dict[str, Chunks], dict[str, Any]]:
-    """Train/val chunk sets, ``pop_*`` always and ``hum_*`` (human or human-like) for HA, and a summary."""
+def training_sets(layout: str, ha: bool, val_frac: float, seed: int, stand_ins: tuple[str, ...] = ()
+                  ) -> tuple[dict[str, Chunks], dict[str, Any]]:
+    """Train/val chunk sets, ``pop_*`` always and ``hum_*`` (human or human-like) for HA, and a summary.
+
+    ``stand_ins``: on a layout without human data, the human-like partners whose chunks stand in
+    for human ones (empty: all of them)."""
+    if stand_ins and layout in HUMAN_LAYOUT_NAMES:
+        raise ValueError(f"{layout!r} has human data; HA stand-ins are only for layouts without it")
     folder = data_dir(layout)
     pop = load_chunks(folder / POPULATION_FILE, layout)
     tr, va = split(len(pop), val_frac, seed)
@@ -305,6 +312,12 @@ def training_sets(layout: str, ha: bool, val_frac: float, seed: int) -> tuple[di
         summary["human"] = hum.summary() | {"source": "human games of the train split only"}
     else:   # no human data on this layout (nothing transfers across grids): human-like partners stand in
         like = human_like_names(pop.names)
+        if stand_ins:
+            wrong = [n for n in stand_ins if n not in like]
+            if wrong:
+                raise ValueError(f"HA stand-ins {wrong} are not human-like partners of {layout!r}'s data; "
+                                 f"choose among {like}")
+            like = [n for n in like if n in stand_ins]
         sets |= {"hum_train": sets["pop_train"].of_sources(like), "hum_val": sets["pop_val"].of_sources(like)}
         summary["human"] = {"source": f"{layout} has no human data; population chunks of the human-like "
                                       f"partners {like} stand in", "chunks": len(sets["hum_train"]) + len(sets["hum_val"])}

@@ -188,3 +188,16 @@ def test_multi_strategy_ha_uses_the_human_like_partners(tmp_dirs):
     _, meta, bank = gamma.load_vae(gamma.train(gamma.GammaVAEConfig(**{**cfg.__dict__, "ha": True}),
                                                progress=False), layout="multi_strategy")
     assert "has no human data" in meta["z_prior"] and len(bank[0]) == 8   # 8 of 12 chunks are bc / scripted
+
+
+def test_ha_stand_ins_pick_which_human_like_partners_stand_in(tmp_dirs):
+    pop = _synthetic(n=12, length=10, shape=(6, 5, 26), names=("bc_train", "sp_s0", "scripted_lazy"),
+                     layout="multi_strategy")
+    gd.save_chunks(pop, gd.data_dir("multi_strategy") / gd.POPULATION_FILE)
+    sets, summary = gd.training_sets("multi_strategy", True, 0.25, 0, stand_ins=("bc_train",))
+    names = {pop.names[s] for part in ("hum_train", "hum_val") for s in sets[part].source}
+    assert names == {"bc_train"} and summary["human"]["chunks"] == 4     # every third chunk is bc_train's
+    with pytest.raises(ValueError, match="not human-like partners"):
+        gd.training_sets("multi_strategy", True, 0.25, 0, stand_ins=("sp_s0",))
+    with pytest.raises(ValueError, match="has human data"):
+        gd.training_sets("counter_circuit", True, 0.25, 0, stand_ins=("bc_train",))
