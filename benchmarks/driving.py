@@ -9,8 +9,11 @@ access ramp (merge-v0's scene plus N - 2 highway cars). Methods:
 - ``dizco_composed``: the world model trained on two-vehicle scenes, composed over every other
   vehicle (eq. 5), with the inverse planner (``dizco_agent.driving.planner``);
 - ``dizco_nearest``: the same model conditioned on the nearest vehicle only (not composed);
-  with ``--safety-ttc T`` both world-model planners play only actions that keep a constant-velocity
+  with ``--safety-ttc T`` the world-model planners play only actions that keep a constant-velocity
   time-to-collision of T seconds where one does (our addition; off by default);
+- ``dizco_product`` (opt-in, not in the default methods): the same model composed over every
+  other vehicle as a product of per-vehicle action distributions (eq. 4; planner mode "product",
+  which lets one vehicle veto an action);
 - ``tree_search``: the expert that made the training data (``baselines.tree_search``);
 - ``idm``: highway-env's own IDM/MOBIL driving vehicle_0 (an ``idm_agents`` env);
 - ``ppo``: SB3 PPO trained on N = 2 (``dizco_agent.driving.ppo``).
@@ -42,7 +45,8 @@ from dizco_agent.train import _write_json
 from dizco_envs import highway_merge_v0
 from dizco_envs.highway.scenario import IDLE, TARGET_SPEEDS
 
-METHODS = ("dizco_composed", "dizco_nearest", "tree_search", "idm", "ppo")
+METHODS = ("dizco_composed", "dizco_nearest", "tree_search", "idm", "ppo", "dizco_product")
+DEFAULT_METHODS = METHODS[:5]
 EGO = "vehicle_0"
 METRICS = ("reward", "return", "distance", "speed", "collision_rate")
 PLOTTED = ("reward", "distance", "speed", "collision_rate")
@@ -75,7 +79,9 @@ def make_driver(method: str, args: argparse.Namespace):
     from dizco_agent.driving.planner import DrivingPlannerConfig, WorldModelPlanner
     from dizco_agent.driving.train import load_world_model
     model, _ = load_world_model(args.world_model)
-    cfg = DrivingPlannerConfig(mode=method.split("_", 1)[1], samples=args.samples, safety_ttc=args.safety_ttc,
+    samples = args.product_samples if method == "dizco_product" else args.samples
+    cfg = DrivingPlannerConfig(mode=method.split("_", 1)[1], samples=samples, safety_ttc=args.safety_ttc,
+                               product_prior=args.product_prior,
                                sampler=SamplerConfig(steps=args.sampler_steps), seed=args.seed)
     return WorldModelPlanner(model, cfg)
 
@@ -99,7 +105,10 @@ def driver_setup(method: str, args: argparse.Namespace) -> dict[str, Any]:
     world_model = lambda: {"world_model": _digest(Path(args.world_model).with_suffix(".safetensors")),
                            "samples": args.samples, "sampler_steps": args.sampler_steps,
                            "safety_ttc": args.safety_ttc}
-    return {**common, **per_method.get(method, world_model)()}
+    setup = {**common, **per_method.get(method, world_model)()}
+    if method == "dizco_product":
+        setup |= {"samples": args.product_samples, "product_prior": args.product_prior}
+    return setup
 
 
 def run_episode(driver, n_vehicles: int, seed: int, horizon: int = 40,
@@ -163,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
     from dizco_agent.driving.ppo import DEFAULT_PPO
     from dizco_agent.driving.train import DEFAULT_MODEL
     p = argparse.ArgumentParser(prog="python -m benchmarks.driving", description=__doc__.split("\n\n")[0])
-    p.add_argument("--methods", nargs="+", default=list(METHODS), choices=METHODS)
+    p.add_argument("--methods", nargs="+", default=list(DEFAULT_METHODS), choices=METHODS)
     p.add_argument("--n-vehicles", default="2-8", help="e.g. 2-8 or 2,4,8")
     p.add_argument("--episodes", type=int, default=20)
     p.add_argument("--seed", type=int, default=10_000, help="first evaluation seed")
@@ -179,6 +188,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--safety-ttc", type=float, default=0.0,
                    help="world-model planners: the inverse planner's time-to-collision filter in seconds "
                         "(0: off, the paper's planner; see dizco_agent.driving.planner)")
+    p.add_argument("--product-samples", type=int, default=16,
+                   help="dizco_product: trajectories per vehicle condition (their votes estimate p(a | c_k))")
+    p.add_argument("--product-prior", type=float, default=1.0,
+                   help="dizco_product: exponent of eq. 4's 1 / p(a)^(K - 1) (0: plain product)")
     p.add_argument("--target-speeds", type=float, nargs="+", default=list(TARGET_SPEEDS), metavar="V",
                    help="m/s grid of vehicle_0's FASTER / SLOWER (merge-v0: 20 25 30)")
     p.add_argument("--json", default=None, help="results file (rows kept on rerun: resumable)")
@@ -199,9 +212,11 @@ def main(argv: list[str] | None = None) -> int:
     setups = {m: driver_setup(m, a) for m in a.methods}
     rows: list[dict[str, Any]] = []
     if a.json and Path(a.json).exists():
-        rows = [r for r in json.loads(Path(a.json).read_text()).get("rows", []) if r.get("episodes") == a.episodes
-                and r["method"] in setups and r.get("setup") == setups[r["method"]]]
-    done = {(r["method"], r["n_vehicles"]) for r in rows}
+        # Rows of methods not run now stay as they are; those of the methods run are kept only where
+        # they are still valid (same episodes and setup), and the rest is recomputed.
+        rows = [r for r in json.loads(Path(a.json).read_text()).get("rows", []) if r["method"] not in setups
+                or (r.get("episodes") == a.episodes and r.get("setup") == setups[r["method"]])]
+    done = {(r["method"], r["n_vehicles"]) for r in rows if r["method"] in setups}
     todo = [(m, n) for m in a.methods for n in ns if (m, n) not in done]
     from tqdm import tqdm
     bar = tqdm(total=len(todo) * a.episodes, desc="driving benchmark", disable=a.no_progress)

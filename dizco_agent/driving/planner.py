@@ -25,6 +25,20 @@ Each decision (paper section 4.1):
    ``target_speeds`` (``benchmarks.driving --target-speeds``) widens the grid. The values used in
    results were picked on driving seeds 20000.. (``benchmarks.driving`` evaluates on 10000..).
 
+``mode="product"`` (our addition) composes at the level of the decision instead of the noise:
+eq. 5 sums what each condition adds to the unconditional prediction, so a condition that predicts
+what the unconditional model does (a car beside: keep the lane, as without it) adds nothing and
+cannot veto what another one adds (a slow car ahead: change lanes) - ``benchmarks.driving_probe``
+measured exactly that. Eq. 4's product p(a | c_1..c_K) ~ p(a) prod_k p(a | c_k) / p(a) can veto:
+each vehicle's condition alone gives ``samples`` futures (plain CFG on that one vehicle), every
+sampled next state votes for the meta-action whose 1 s outcome it is closest to, the votes are
+smoothed into a distribution over the available actions (``product_alpha`` pseudo-counts), the
+unconditional model's votes likewise give p(a), and the action of the largest
+sum_k log p(a | c_k) - (K - 1) log p(a) is played (ties: lower id). An action one vehicle's
+model never predicts is then all but ruled out whatever the others predict. Measured
+(``benchmarks.driving --methods dizco_product``; README): no better than eq. 5, because the
+shipped model has no braking to fall back on once a lane change is vetoed.
+
 Decisions are deterministic for a given ``seed``: the noise generator is reseeded by ``reset()``.
 """
 from __future__ import annotations
@@ -40,7 +54,7 @@ from dizco_envs.highway_merge_v0 import HighwayMergeParallelEnv, agent_index
 
 from .world_model import DrivingWorldModel
 
-MODES = ("composed", "nearest")
+MODES = ("composed", "nearest", "product")
 DECISION_S = 1.0                   # one meta-action lasts 1 s (policy frequency 1 Hz)
 LANE_HALF_WIDTH = 2.0              # m: StraightLane.DEFAULT_WIDTH / 2; closer in y = the same lane
 VEHICLE_LENGTH = 5.0               # m: Vehicle.LENGTH, bumper-to-bumper gap = centre distance - length
@@ -58,6 +72,8 @@ class DrivingPlannerConfig:
     max_distance: float = PERCEPTION_DISTANCE   # vehicles farther away (m) are not conditioned on
     match_scale: tuple[float, float, float, float] = (1.0, 0.5, 1.0, 0.5)   # x, y (m), vx, vy (m/s)
     safety_ttc: float = 0.0            # s; 0 = the paper's inverse planner, no safety filter
+    product_alpha: float = 0.5         # mode "product": pseudo-count per action of each vote distribution
+    product_prior: float = 1.0         # mode "product": exponent of eq. 4's 1 / p(a)^(K - 1) (0: plain product)
     sampler: SamplerConfig = field(default_factory=SamplerConfig)
     seed: int = 0
 
@@ -68,6 +84,8 @@ class DrivingPlannerConfig:
             raise ValueError(f"samples must be >= 1, got {self.samples}")
         if self.safety_ttc < 0:
             raise ValueError(f"safety_ttc must be >= 0 seconds, got {self.safety_ttc}")
+        if self.product_alpha <= 0:
+            raise ValueError(f"product_alpha must be > 0 (a zero count would make log p = -inf), got {self.product_alpha}")
         if len(self.match_scale) != 4 or min(self.match_scale) <= 0:
             raise ValueError(f"match_scale needs 4 positive scales (x, y, vx, vy), got {self.match_scale}")
 
@@ -155,12 +173,42 @@ def safe_actions(outcomes: dict[int, np.ndarray], others: np.ndarray, min_ttc: f
     return sorted(a for a, t in ttc.items() if t == top)
 
 
+def closest_actions(outcomes: dict[int, np.ndarray], targets: np.ndarray, match_scale=(1.0, 0.5, 1.0, 0.5)
+                    ) -> np.ndarray:
+    """For every row of ``targets`` (..., 7 raw features), the action of ``outcomes`` (action -> its
+    1 s outcome (7,)) closest in (x, y, vx, vy) / ``match_scale``; ties go to the lower id."""
+    ids = sorted(outcomes)
+    out = np.stack([np.asarray(outcomes[a], np.float64)[1:5] for a in ids])               # (A, 4)
+    d = ((((np.asarray(targets, np.float64)[..., None, 1:5] - out) / np.asarray(match_scale)) ** 2).sum(-1))
+    return np.asarray(ids)[d.argmin(-1)]                                                  # argmin: first = lowest id
+
+
+def vote_distribution(votes: np.ndarray, actions: list[int], alpha: float) -> np.ndarray:
+    """(len(actions),) smoothed share of ``votes`` (action ids) per action: (count + alpha) / (n + A alpha)."""
+    counts = np.array([(np.asarray(votes) == a).sum() for a in actions], np.float64)
+    return (counts + alpha) / (counts.sum() + alpha * len(actions))
+
+
+def product_choice(conditional: np.ndarray, unconditional: np.ndarray, prior: float = 1.0) -> int:
+    """Index of the action maximising sum_k log p(a | c_k) - (K - 1) log p(a) (eq. 4's product of the
+    per-vehicle conditionals over the prior), ``conditional`` (K, A) and ``unconditional`` (A,)
+    distributions; ties go to the lower index."""
+    k = len(conditional)
+    score = np.log(conditional).sum(0) - prior * (k - 1) * np.log(unconditional)
+    return int(np.flatnonzero(score >= score.max() - 1e-9)[0])
+
+
+def action_paths(vehicle, actions: list[int]) -> dict[int, np.ndarray]:
+    """Each action's 1 s path (F, 7) of the ego's own controller alone, one row per frame."""
+    return {a: simulate_alone(vehicle, [a], every_frame=True)[0] for a in sorted(actions)}
+
+
 def inverse_plan(vehicle, target: np.ndarray, actions: list[int], match_scale=(1.0, 0.5, 1.0, 0.5),
                  others: np.ndarray | None = None, safety_ttc: float = 0.0) -> int:
     """The meta-action among ``actions`` whose 1 s outcome is closest to ``target`` (7 raw features);
     with ``safety_ttc > 0`` only among ``safe_actions`` with respect to ``others`` (K, 7)."""
     scale = np.asarray(match_scale, np.float64)
-    paths = {a: simulate_alone(vehicle, [a], every_frame=True)[0] for a in sorted(actions)}
+    paths = action_paths(vehicle, actions)
     if safety_ttc > 0 and others is not None and len(others):
         actions = safe_actions(paths, others, safety_ttc)
     best, best_d = actions[0], np.inf
@@ -197,9 +245,33 @@ class WorldModelPlanner:
     def act(self, env: HighwayMergeParallelEnv, agent: str) -> int:
         i = agent_index(agent)
         state = env.state()
+        if self.cfg.mode == "product":
+            return self._act_product(env, i, np.asarray(state, np.float32))
         traj = self.predict(state, i)
         self.last_prediction = traj
         others = np.delete(state, i, axis=0)
         target = traj[:, 0].mean(axis=0)
         return inverse_plan(env.scenario.fleet[i], target, env.scenario.available_actions(i), self.cfg.match_scale,
                             others=others, safety_ttc=self.cfg.safety_ttc)
+
+    def _act_product(self, env: HighwayMergeParallelEnv, i: int, state: np.ndarray) -> int:
+        """Mode "product" (module docstring): per-vehicle votes over the actions, multiplied."""
+        cfg = self.cfg
+        others = select_conditions(state, i, "composed", cfg.max_distance)             # (K, 7)
+        ego = state[i][None]
+        kw = dict(n=cfg.samples, weights=cfg.guidance, sampler=cfg.sampler, generator=self.generator)
+        uncond = self.model.sample(ego, np.zeros((1, 0, state.shape[1]), np.float32), **kw)[0].cpu().numpy()
+        if len(others):   # one batch: row k is the ego conditioned on vehicle k alone
+            cond = self.model.sample(np.repeat(ego, len(others), 0), others[:, None], **kw).cpu().numpy()
+        else:
+            cond = uncond[None]
+        self.last_prediction = cond.reshape(-1, *cond.shape[2:])
+        paths = action_paths(env.scenario.fleet[i], env.scenario.available_actions(i))
+        actions = sorted(paths)
+        if cfg.safety_ttc > 0 and len(state) > 1:
+            actions = safe_actions(paths, np.delete(state, i, axis=0), cfg.safety_ttc)
+        outcomes = {a: paths[a][-1] for a in actions}
+        p_cond = np.stack([vote_distribution(closest_actions(outcomes, c[:, 0], cfg.match_scale), actions,
+                                             cfg.product_alpha) for c in cond])
+        p_u = vote_distribution(closest_actions(outcomes, uncond[:, 0], cfg.match_scale), actions, cfg.product_alpha)
+        return actions[product_choice(p_cond, p_u, cfg.product_prior)]

@@ -10,8 +10,9 @@ import torch
 from baselines.tree_search import OptimisticPlanner, TreeSearchConfig, TreeSearchExpert
 from dizco_agent.config import SamplerConfig
 from dizco_agent.driving import dataset as ds
-from dizco_agent.driving.planner import (DrivingPlannerConfig, WorldModelPlanner, inverse_plan, safe_actions,
-                                         select_conditions, swept_overlap, time_to_collision)
+from dizco_agent.driving.planner import (DrivingPlannerConfig, WorldModelPlanner, closest_actions, inverse_plan,
+                                         product_choice, safe_actions, select_conditions, swept_overlap,
+                                         time_to_collision, vote_distribution)
 from dizco_agent.driving.train import KIND, export_world_model, load_world_model
 from dizco_agent.driving.world_model import DrivingWorldModel, DrivingWorldModelConfig
 from dizco_agent.models.diffusion import guided
@@ -339,6 +340,40 @@ def test_one_planning_step(mode):
     assert planner.act(env, "vehicle_0") == a                          # reseeded: same decision
     with pytest.raises(ValueError, match="unknown planner mode"):
         DrivingPlannerConfig(mode="mean")
+
+
+def test_product_composition_lets_one_vehicle_veto_an_action():
+    actions = [0, 1, 2]
+    ahead = vote_distribution(np.array([0, 0, 0, 1]), actions, 0.5)    # a car ahead: change lanes
+    beside = vote_distribution(np.array([1, 1, 1, 1]), actions, 0.5)   # a car beside: keep the lane
+    prior = vote_distribution(np.array([1, 1, 1, 1]), actions, 0.5)    # no car: keep the lane
+    np.testing.assert_allclose(ahead, [3.5 / 5.5, 1.5 / 5.5, 0.5 / 5.5])
+    assert product_choice(ahead[None], prior) == 0                      # alone, the car ahead decides
+    # A condition that predicts what the prior does cancels out (eq. 4), whatever it is ...
+    assert product_choice(np.stack([ahead, beside]), prior) == 0
+    # ... but one that rules action 0 out (the prior allows it) vetoes it.
+    veto = vote_distribution(np.array([2, 2, 2, 1]), actions, 0.5)
+    flat = vote_distribution(np.array([0, 1, 2, 0, 1, 2]), actions, 0.5)
+    assert product_choice(np.stack([ahead, veto]), flat) != 0
+    assert product_choice(np.stack([ahead, beside]), prior, prior=0.0) == 1   # plain product: majority
+    outcomes = {0: np.array([1, 0, 0, 0, 0, 1, 0.]), 2: np.array([1, 10, 0, 0, 0, 1, 0.])}
+    targets = np.array([[1, 1, 0, 0, 0, 1, 0], [1, 9, 0, 0, 0, 1, 0], [1, 5, 0, 0, 0, 1, 0]], np.float64)
+    np.testing.assert_array_equal(closest_actions(outcomes, targets), [0, 2, 0])   # tie: lower id
+    with pytest.raises(ValueError, match="product_alpha"):
+        DrivingPlannerConfig(mode="product", product_alpha=0.0)
+
+
+def test_one_product_planning_step_batches_one_condition_per_vehicle():
+    model, _ = _fitted_model()
+    planner = WorldModelPlanner(model, DrivingPlannerConfig(mode="product", samples=3, sampler=SamplerConfig(steps=2)))
+    env = highway_merge_v0.parallel_env(n_vehicles=4, idm_vehicles="others")
+    env.reset(seed=0)
+    a = planner.act(env, "vehicle_0")
+    k = len(select_conditions(np.asarray(env.state(), np.float32), 0, "composed", planner.cfg.max_distance))
+    assert a in env.scenario.available_actions(0) and k >= 1
+    assert planner.last_prediction.shape == (3 * k, TINY.horizon, 7)
+    planner.reset()
+    assert planner.act(env, "vehicle_0") == a
 
 
 # ---------------------------------------------------------------- training, export, loading

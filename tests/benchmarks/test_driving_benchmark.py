@@ -34,7 +34,7 @@ def test_all_methods_json_png_and_resume(tmp_path, models, monkeypatch):
             "--png", str(png), "--no-progress"]
     assert driving.main(args) == 0
     rows = json.loads(out.read_text())["rows"]
-    assert {(r["method"], r["n_vehicles"]) for r in rows} == {(m, n) for m in driving.METHODS for n in (2, 3)}
+    assert {(r["method"], r["n_vehicles"]) for r in rows} == {(m, n) for m in driving.DEFAULT_METHODS for n in (2, 3)}
     for r in rows:
         assert KEYS <= set(r) and r["episodes"] == 2 and 0 <= r["collision_rate"] <= 1 and r["speed"] > 0
     assert png.stat().st_size > 10_000
@@ -49,6 +49,14 @@ def test_all_methods_json_png_and_resume(tmp_path, models, monkeypatch):
     assert sorted(set(played)) == [("tree_search", 2), ("tree_search", 3)]
     rows = json.loads(out.read_text())["rows"]
     assert {r["setup"]["lane_change_cost"] for r in rows if r["method"] == "tree_search"} == {0.5}
+    # The opt-in product planner adds its rows and leaves the other methods' rows as they are.
+    played.clear()
+    assert driving.main(args + ["--lane-change-cost", "0.5", "--methods", "dizco_product",
+                                "--product-samples", "2"]) == 0
+    assert sorted(set(played)) == [("dizco_product", 2), ("dizco_product", 3)]
+    after = json.loads(out.read_text())["rows"]
+    assert [r for r in after if r["method"] != "dizco_product"] == rows
+    assert {r["setup"]["samples"] for r in after if r["method"] == "dizco_product"} == {2}
 
 
 def test_idm_row_is_highway_env_driving():
