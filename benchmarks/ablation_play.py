@@ -28,15 +28,18 @@ PARTNER_MODES = ("unconditional", "infer", "oracle")
 
 @dataclass(frozen=True)
 class SearchRule:
-    """How the search picks among its candidates (``PlannerConfig.aggregate`` / ``warm_start``)."""
+    """How the search picks among its candidates (``PlannerConfig.aggregate`` / ``warm_start`` /
+    ``score_grounded``)."""
 
     aggregate: Aggregate
     warm_start: bool
+    grounded: bool = False
 
 
 SEARCH_RULES = {"paper": SearchRule(Aggregate.MAX, False),      # Algorithm 1: the best of I x J
                 "mean": SearchRule(Aggregate.MEAN, False),      # the best mean over J
-                "mean_warm": SearchRule(Aggregate.MEAN, True)}  # ... and the last plan as a candidate
+                "mean_warm": SearchRule(Aggregate.MEAN, True),  # ... and the last plan as a candidate
+                "grounded": SearchRule(Aggregate.MAX, False, True)}   # Algorithm 1 on the real successors
 PROPOSER_ALONE = "proposer alone"
 
 
@@ -269,7 +272,7 @@ def run_search_rule(args: argparse.Namespace, models: Models) -> dict:
             rule = SEARCH_RULES[name]
             row = f"{wm} / {name}"
             rows.append(row)
-            cfg = replace(base, aggregate=rule.aggregate, warm_start=rule.warm_start)
+            cfg = replace(base, aggregate=rule.aggregate, warm_start=rule.warm_start, score_grounded=rule.grounded)
             jobs += [({"variant": row, "world_model": wm, "rule": name},
                       Variant(cfg, hypotheses=hyps, world_model=wm, engine_partner=p if wm == "engine" else None), p)
                      for p in args.partners]

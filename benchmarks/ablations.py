@@ -7,7 +7,7 @@
     python -m benchmarks.ablations world_model   --layout L [--windows 256] [--control-windows 64]   # Fig. 4b, 4c
     python -m benchmarks.ablations partner       --layout L [--modes unconditional infer oracle] [--train-partners ...]
     python -m benchmarks.ablations realtime      --layout L [--fps 6.7] [--episodes 3]
-    python -m benchmarks.ablations search_rule   --layout L [--rules paper mean mean_warm] [--world-models learned engine]
+    python -m benchmarks.ablations search_rule   --layout L [--rules paper mean mean_warm grounded] [--world-models learned engine]
 
 Every command uses the shipped models (``dizco_agent/checkpoints/<layout>/``) and exits naming
 the training commands when they are missing; ``--untrained-tiny`` runs the whole path with tiny
@@ -39,7 +39,7 @@ PlannerConfig as a dict; not for world_model), and per command:
   random | proposer_only; the first three with the same world model and search, the last alone).
 - ``search_rule``: ``partners`` (training partners: the engine world model copies them),
   ``rules``, ``world_models``, ``variants`` (row labels), ``cells`` (knobs ``variant``,
-  ``world_model``: learned | engine | null, ``rule``: paper | mean | mean_warm | null; the null
+  ``world_model``: learned | engine | null, ``rule``: paper | mean | mean_warm | grounded | null; the null
   row is the proposer alone at the same H_plan).
 - ``partner``: ``partners``, ``held_out_partners``, ``training_partners``, ``modes``,
   ``hypotheses`` (the manifest), ``cells`` (knobs ``mode``, ``partner_kind``: held_out | training,

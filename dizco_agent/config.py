@@ -161,6 +161,9 @@ class PlannerConfig:
     aggregate: Aggregate = Aggregate.MAX   # rank candidates by their best or mean imagined return
     # The rest of the previously chosen plan re-enters the search as a candidate that wins ties.
     warm_start: bool = False
+    # Score each imagined trajectory on its real successors (the engine playing the candidate's
+    # actions, the partner's read from the imagined frames) instead of on the frames (search.py).
+    score_grounded: bool = False
     sampler: SamplerConfig = field(default_factory=SamplerConfig)
     device: str = "auto"               # "auto" picks CUDA when present
     seed: int = 0

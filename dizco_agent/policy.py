@@ -230,7 +230,8 @@ class DizcoPolicy(PolicyBase):
         result = search(state, 0, history, self.proposer, self.imaginer, self.reward, self.inverse,
                         cfg.num_candidates, cfg.sims_per_candidate, steps,
                         cfg.reward_to_go, self._partner_condition(), seed=cfg.seed * 100_003 + self._plans,
-                        aggregate=cfg.aggregate, warm=self._warm_plan(t) if cfg.warm_start else None)
+                        aggregate=cfg.aggregate, warm=self._warm_plan(t) if cfg.warm_start else None,
+                        score_grounded=cfg.score_grounded)
         self.last_search = result
         self._chosen = (t, result.plan)
         return result.actions

@@ -147,6 +147,39 @@ class InverseDynamics:
         return GroundedPlan(ego_actions=ego, partner_actions=partner, distances=dist,
                             states=EngineState.stack(states))
 
+    def ground_batch(self, state: EngineState, futures: np.ndarray, ego_seat: int, plans: np.ndarray) -> np.ndarray:
+        """(N, H, 20, W, H) the real successors of N imagined trajectories played with their plans.
+
+        Trajectory n starts at the real ``state`` (one kitchen); at step k its ego plays
+        ``plans[n, k]`` and the partner plays the action whose real successor best matches the
+        imagined frame ``futures[n, k]`` (ties by ``TIE_ORDER``), as ``ground_plan`` does with
+        ``margin=None``; it continues from that successor. One engine call of N x 6 kitchens per
+        step. What the planner scores with ``PlannerConfig.score_grounded``: a world model that
+        drifts from the ego's plan or imagines an impossible delivery scores nothing for it."""
+        fut = np.rint(futures.detach().float().cpu().numpy() if hasattr(futures, "detach") else np.asarray(futures))
+        plans = np.asarray(plans, np.int64)
+        n, h = fut.shape[:2]
+        if plans.shape[0] != n or plans.shape[1] < h:
+            raise ValueError(f"plans {plans.shape} do not cover futures {fut.shape[:2]} (N, H)")
+        if state.num_envs != 1:
+            raise ValueError(f"inverse dynamics works on one kitchen, got {state.num_envs}")
+        partner = np.tile(np.arange(NUM_ACTIONS), n)
+        order = _RANK[np.arange(NUM_ACTIONS)]                    # tie-break: smaller rank first
+        s = state.select(np.zeros(n, np.int64))
+        out = np.empty((n, h, *fut.shape[2:]), np.float32)
+        for k in range(h):
+            rows = s.select(np.repeat(np.arange(n), NUM_ACTIONS))
+            actions = np.empty((n * NUM_ACTIONS, 2), np.int64)
+            actions[:, ego_seat], actions[:, 1 - ego_seat] = np.repeat(plans[:, k], NUM_ACTIONS), partner
+            step(self.layout, rows, actions, validate=False)
+            planes = dynamic_planes(encode_lossless(self.layout, rows, self.horizon)[:, ego_seat])
+            dist = (planes.reshape(n, NUM_ACTIONS, -1) != fut[:, k].reshape(n, 1, -1)).sum(axis=2)
+            best = np.lexsort((np.broadcast_to(order, dist.shape), dist), axis=1)[:, 0]
+            pick = np.arange(n) * NUM_ACTIONS + best
+            s = rows.select(pick)
+            out[:, k] = planes[pick]
+        return out
+
     def consistent_partner_actions(self, state: EngineState, next_state: EngineState, ego_seat: int,
                                    ego_action: int | None = None) -> np.ndarray:
         """The partner actions that (with the given or any ego action) lead exactly to ``next_state``.

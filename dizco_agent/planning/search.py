@@ -12,7 +12,8 @@ Ties (often: no imagined delivery within H steps) are broken by the mean return 
 over its J futures, then by the proposer's order, so that a plan that delivers in most
 imagined futures beats one that delivers in a lucky one.
 
-Two departures from the paper, both off by default (``PlannerConfig.aggregate``, ``warm_start``):
+Three departures from the paper, all off by default (``PlannerConfig.aggregate``, ``warm_start``,
+``score_grounded``):
 
 - ``Aggregate.MEAN`` ranks a candidate by its mean return over its J futures instead of its
   best one. The maximum over I x J rewards luck: with a partner that acts at random in part,
@@ -21,6 +22,13 @@ Two departures from the paper, both off by default (``PlannerConfig.aggregate``,
   candidate 0 and, being first, wins ties: re-planning every few steps otherwise switches
   between plans of different intent (fetch an onion / fetch a dish) and the ego dithers. This
   is the warm start of model-predictive control.
+- ``score_grounded`` scores each imagined trajectory on its real successors: the engine plays the
+  candidate's own actions for the ego and, at each step, the partner action that best explains
+  the imagined frame (``InverseDynamics.ground_batch``). The world model then contributes what
+  only it can (what this partner will do); the ego's part is exact. Scored on the imagined frames,
+  a candidate is credited for whatever its imagined future shows, and the shipped world models
+  follow a replaced first action in only about a third of windows, so the imagined return says
+  little about the candidate's own actions.
 
 Shapes: history (N+1, W, H, 26); plans (I, H); futures (I, J, H, 20, W, H); returns (I, J).
 """
@@ -88,9 +96,12 @@ def choose(returns: np.ndarray, aggregate: Aggregate = Aggregate.MAX) -> tuple[i
 def search(state: EngineState, ego_seat: int, history: np.ndarray, proposer: Proposer, imaginer: Imaginer,
            reward: PlaneReward, inverse: InverseDynamics, num_candidates: int, sims_per_candidate: int,
            plan_steps: int, reward_to_go: float, partner: PartnerCondition, seed: int = 0,
-           aggregate: Aggregate = Aggregate.MAX, warm: np.ndarray | None = None) -> SearchResult:
+           aggregate: Aggregate = Aggregate.MAX, warm: np.ndarray | None = None,
+           score_grounded: bool = False) -> SearchResult:
     """Algorithm 1 from the real ``state`` (one kitchen) with the ego in seat ``ego_seat``;
-    ``warm`` (H,): an extra candidate placed first (see the module docstring)."""
+    ``warm`` (H,): an extra candidate placed first (see the module docstring); ``score_grounded``:
+    score each trajectory on its real successors (``InverseDynamics.ground_batch``), not on the
+    imagined frames."""
     plans = np.asarray(proposer.propose(history, reward_to_go, num_candidates, seed), np.int64)
     if plans.ndim != 2 or plans.shape[0] != num_candidates:
         raise ValueError(f"proposer returned plans of shape {plans.shape}, expected ({num_candidates}, H)")
@@ -105,7 +116,10 @@ def search(state: EngineState, ego_seat: int, history: np.ndarray, proposer: Pro
         raise ValueError(f"world model returned futures of shape {futures.shape}, expected "
                          f"({i_n}, {j_n}, {plans.shape[1]}, 20, W, H)")
     s0 = np.repeat(history[-1][None], i_n * j_n, axis=0)
-    returns = reward.trajectory_return(s0, futures.reshape(i_n * j_n, *futures.shape[2:])).reshape(i_n, j_n)
+    flat = futures.reshape(i_n * j_n, *futures.shape[2:])
+    if score_grounded:
+        flat = inverse.ground_batch(state, flat, ego_seat, np.repeat(plans, j_n, axis=0))
+    returns = reward.trajectory_return(s0, flat).reshape(i_n, j_n)
     i, j = choose(returns, aggregate)
     # Only the executed prefix is grounded: the rest of the plan is never played.
     grounded = inverse.ground_plan(state, futures[i, j, :plan_steps], ego_seat, plan=plans[i])

@@ -114,6 +114,28 @@ def test_ground_plan_follows_a_real_trajectory(rollouts):
     assert plan.states.equal(real).all()
 
 
+def test_ground_batch_is_ground_plan_with_the_plan_actions(rollouts):
+    lay, states, actions, _ = rollouts
+    d = InverseDynamics(lay, margin=None)
+    seat, t0, h = 0, 150, 12
+    rng = np.random.default_rng(0)
+    # Trajectory 0: a real future with its real ego actions; 1-3: noisy frames, random plans.
+    real = np.stack([dynamic_planes(encode_lossless(lay, states[t0 + k].select(3), 400)[0, seat])
+                     for k in range(1, h + 1)])
+    futures = np.stack([real] + [real + rng.normal(0, 0.6, real.shape) for _ in range(3)]).astype(np.float32)
+    plans = np.concatenate([actions[t0:t0 + h, 3, seat][None], rng.integers(6, size=(3, h))])
+    grounded = d.ground_batch(states[t0].select(3), futures, seat, plans)
+    assert grounded.shape == futures.shape
+    np.testing.assert_array_equal(grounded[0], real)                  # the real future is reproduced
+    for n in range(4):
+        one = d.ground_plan(states[t0].select(3), futures[n], seat, plan=plans[n])
+        np.testing.assert_array_equal(one.ego_actions, plans[n])
+        frames = dynamic_planes(encode_lossless(lay, one.states, 400)[:, seat])
+        np.testing.assert_array_equal(grounded[n], frames)
+    with pytest.raises(ValueError, match="do not cover"):
+        d.ground_batch(states[t0].select(3), futures, seat, plans[:2])
+
+
 PARTNERS = [PartnerEntry("scripted_dish_runner", 7), PartnerEntry("scripted_noisy", 2),
             PartnerEntry("sp_s0_init", 4), PartnerEntry("bc_train", 0)]
 

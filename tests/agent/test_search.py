@@ -81,6 +81,34 @@ def test_search_finds_the_delivering_plan_with_a_perfect_model():
     assert total == 20.0
 
 
+class PlanBlindImaginer:
+    """A world model that ignores the plan: every candidate imagines candidate ``source``'s real future."""
+
+    def __init__(self, engine: EngineImaginer, source: int):
+        self.engine, self.source = engine, source
+
+    def imagine(self, state, plans, partner, sims, seed):
+        futures = self.engine.imagine(state, plans, partner, sims, seed)
+        return np.repeat(futures[self.source:self.source + 1], len(plans), axis=0)
+
+
+def test_grounded_scores_credit_only_the_plan_that_really_delivers():
+    layout = load_layout("counter_circuit")
+    state = _soup_at_window_state()
+    h = 8
+    stay = [Action.STAY] * h
+    deliver = [Action.SOUTH, Action.EAST, Action.INTERACT] + [Action.STAY] * (h - 3)
+    imaginer = PlanBlindImaginer(EngineImaginer(layout, Stay()), source=1)   # all imagine the delivery
+    history = encode_lossless(layout, state, 400)[:, 0]
+    kw = dict(num_candidates=2, sims_per_candidate=1, plan_steps=4, reward_to_go=150.0,
+              partner=PartnerCondition.unconditional())
+    args = (state, 0, history, FixedPlans([stay, deliver]), imaginer, PlaneReward(layout), InverseDynamics(layout))
+    blind = search(*args, **kw)
+    assert blind.returns[:, 0].tolist() == [20.0, 20.0] and blind.best[0] == 0    # the tie goes to "stay"
+    grounded = search(*args, **kw, score_grounded=True)
+    assert grounded.returns[:, 0].tolist() == [0.0, 20.0] and grounded.best[0] == 1
+
+
 def test_heuristic_and_random_proposers_make_valid_plans():
     layout = load_layout("counter_circuit")
     state = _soup_at_window_state()

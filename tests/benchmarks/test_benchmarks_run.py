@@ -104,3 +104,13 @@ def test_zsc_table_paper_search_budget_row_is_opt_in():
     agent.close()
     defaults = [m.name for m in zsc_table.METHODS if m.default]
     assert "dizco_i10_j5" not in defaults and "dizco_infer" in defaults
+
+
+def test_zsc_table_grounded_scoring_row_is_opt_in():
+    from benchmarks import zsc_table
+    method = next(m for m in zsc_table.METHODS if m.name == "dizco_grounded")
+    assert not method.default and method.paper_key == "dizco"
+    agent = method.factory("multi_strategy", 5).make()
+    assert agent.planner_cfg.score_grounded and agent.planner_cfg.partner_mode == "infer"
+    assert (agent.planner_cfg.num_candidates, agent.planner_cfg.sims_per_candidate) == (5, 2)
+    agent.close()
