@@ -93,8 +93,9 @@ def test_proposer_variants_are_what_they_say():
 def test_search_rule(tmp_path, capsys):
     doc, printed = _run("search_rule", PLAY + ["--partners", "scripted_onion_first", "--partner-mode",
                                               "unconditional"], tmp_path, capsys)
-    assert doc["variants"] == ["learned / paper", "learned / mean", "learned / mean_warm", "engine / paper",
-                               "engine / mean", "engine / mean_warm", "proposer alone"]
+    assert doc["variants"] == ["learned / paper", "learned / mean", "learned / mean_warm", "learned / grounded",
+                               "engine / paper", "engine / mean", "engine / mean_warm", "engine / grounded",
+                               "proposer alone"]
     assert [c["variant"] for c in doc["cells"]] == doc["variants"]
     _check_cells(doc["cells"], 2)
     assert "| engine / mean_warm |" in printed
@@ -115,6 +116,8 @@ def test_search_rule_variants_are_what_they_say():
         cfg, world_model="engine", engine_partner="bc_train"), 12, 0)
     assert isinstance(learned.imaginer, LearnedImaginer) and isinstance(engine.imaginer, EngineImaginer)
     assert engine.imaginer.partner.name == "bc_train" and engine.planner_cfg.warm_start
+    from benchmarks.ablation_play import SEARCH_RULES
+    assert SEARCH_RULES["grounded"].grounded and not SEARCH_RULES["paper"].grounded
     # bc_train reads featurized observations: the engine encodes the imagined states for it
     from dizco_agent.planning.search import PartnerCondition
     from dizco_envs import overcooked_v0
