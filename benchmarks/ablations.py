@@ -7,7 +7,8 @@
     python -m benchmarks.ablations world_model   --layout L [--windows 256] [--control-windows 64]   # Fig. 4b, 4c
     python -m benchmarks.ablations partner       --layout L [--modes unconditional infer oracle] [--train-partners ...]
     python -m benchmarks.ablations realtime      --layout L [--fps 6.7] [--episodes 3]
-    python -m benchmarks.ablations search_rule   --layout L [--rules paper mean mean_warm grounded] [--world-models learned engine]
+    python -m benchmarks.ablations search_rule   --layout L [--rules paper mean mean_warm grounded]
+                                   [--world-models learned engine]
 
 Every command uses the shipped models (``dizco_agent/checkpoints/<layout>/``) and exits naming
 the training commands when they are missing; ``--untrained-tiny`` runs the whole path with tiny

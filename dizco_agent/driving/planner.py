@@ -85,7 +85,8 @@ class DrivingPlannerConfig:
         if self.safety_ttc < 0:
             raise ValueError(f"safety_ttc must be >= 0 seconds, got {self.safety_ttc}")
         if self.product_alpha <= 0:
-            raise ValueError(f"product_alpha must be > 0 (a zero count would make log p = -inf), got {self.product_alpha}")
+            raise ValueError(f"product_alpha must be > 0 (a zero count would make log p = -inf), "
+                             f"got {self.product_alpha}")
         if len(self.match_scale) != 4 or min(self.match_scale) <= 0:
             raise ValueError(f"match_scale needs 4 positive scales (x, y, vx, vy), got {self.match_scale}")
 
