@@ -39,7 +39,9 @@ class SearchRule:
 SEARCH_RULES = {"paper": SearchRule(Aggregate.MAX, False),      # Algorithm 1: the best of I x J
                 "mean": SearchRule(Aggregate.MEAN, False),      # the best mean over J
                 "mean_warm": SearchRule(Aggregate.MEAN, True),  # ... and the last plan as a candidate
-                "grounded": SearchRule(Aggregate.MAX, False, True)}   # Algorithm 1 on the real successors
+                "grounded": SearchRule(Aggregate.MAX, False, True),   # Algorithm 1 on the real successors
+                "grounded_mean": SearchRule(Aggregate.MEAN, False, True),
+                "grounded_mean_warm": SearchRule(Aggregate.MEAN, True, True)}
 PROPOSER_ALONE = "proposer alone"
 
 

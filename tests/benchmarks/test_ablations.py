@@ -93,9 +93,8 @@ def test_proposer_variants_are_what_they_say():
 def test_search_rule(tmp_path, capsys):
     doc, printed = _run("search_rule", PLAY + ["--partners", "scripted_onion_first", "--partner-mode",
                                               "unconditional"], tmp_path, capsys)
-    assert doc["variants"] == ["learned / paper", "learned / mean", "learned / mean_warm", "learned / grounded",
-                               "engine / paper", "engine / mean", "engine / mean_warm", "engine / grounded",
-                               "proposer alone"]
+    rules = ["paper", "mean", "mean_warm", "grounded", "grounded_mean", "grounded_mean_warm"]
+    assert doc["variants"] == [f"{wm} / {r}" for wm in ("learned", "engine") for r in rules] + ["proposer alone"]
     assert [c["variant"] for c in doc["cells"]] == doc["variants"]
     _check_cells(doc["cells"], 2)
     assert "| engine / mean_warm |" in printed
