@@ -79,11 +79,15 @@ def make_driver(method: str, args: argparse.Namespace):
     from dizco_agent.driving.planner import DrivingPlannerConfig, WorldModelPlanner
     from dizco_agent.driving.train import load_world_model
     model, _ = load_world_model(args.world_model)
-    samples = args.product_samples if method == "dizco_product" else args.samples
-    cfg = DrivingPlannerConfig(mode=method.split("_", 1)[1], samples=samples, safety_ttc=args.safety_ttc,
+    cfg = DrivingPlannerConfig(mode=method.split("_", 1)[1], samples=_samples(method, args), safety_ttc=args.safety_ttc,
                                product_prior=args.product_prior,
                                sampler=SamplerConfig(steps=args.sampler_steps), seed=args.seed)
     return WorldModelPlanner(model, cfg)
+
+
+def _samples(method: str, args: argparse.Namespace) -> int:
+    """World-model trajectories per decision (per vehicle condition for the product planner)."""
+    return args.product_samples if method == "dizco_product" else args.samples
 
 
 def _digest(path: str | Path) -> str:
@@ -103,11 +107,11 @@ def driver_setup(method: str, args: argparse.Namespace) -> dict[str, Any]:
         "ppo": lambda: {"ppo": _digest(args.ppo)},
     }
     world_model = lambda: {"world_model": _digest(Path(args.world_model).with_suffix(".safetensors")),
-                           "samples": args.samples, "sampler_steps": args.sampler_steps,
+                           "samples": _samples(method, args), "sampler_steps": args.sampler_steps,
                            "safety_ttc": args.safety_ttc}
     setup = {**common, **per_method.get(method, world_model)()}
     if method == "dizco_product":
-        setup |= {"samples": args.product_samples, "product_prior": args.product_prior}
+        setup["product_prior"] = args.product_prior
     return setup
 
 

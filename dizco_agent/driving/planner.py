@@ -204,14 +204,21 @@ def action_paths(vehicle, actions: list[int]) -> dict[int, np.ndarray]:
     return {a: simulate_alone(vehicle, [a], every_frame=True)[0] for a in sorted(actions)}
 
 
+def allowed_actions(paths: dict[int, np.ndarray], others: np.ndarray | None, safety_ttc: float) -> list[int]:
+    """The actions of ``paths`` the planner may play: all of them, or with ``safety_ttc > 0`` and
+    other vehicles ``others`` (K, 7) present, the ``safe_actions``."""
+    if safety_ttc > 0 and others is not None and len(others):
+        return safe_actions(paths, others, safety_ttc)
+    return sorted(paths)
+
+
 def inverse_plan(vehicle, target: np.ndarray, actions: list[int], match_scale=(1.0, 0.5, 1.0, 0.5),
                  others: np.ndarray | None = None, safety_ttc: float = 0.0) -> int:
     """The meta-action among ``actions`` whose 1 s outcome is closest to ``target`` (7 raw features);
     with ``safety_ttc > 0`` only among ``safe_actions`` with respect to ``others`` (K, 7)."""
     scale = np.asarray(match_scale, np.float64)
     paths = action_paths(vehicle, actions)
-    if safety_ttc > 0 and others is not None and len(others):
-        actions = safe_actions(paths, others, safety_ttc)
+    actions = allowed_actions(paths, others, safety_ttc)
     best, best_d = actions[0], np.inf
     for a in sorted(actions):
         outcome = paths[a][-1]
@@ -268,9 +275,7 @@ class WorldModelPlanner:
             cond = uncond[None]
         self.last_prediction = cond.reshape(-1, *cond.shape[2:])
         paths = action_paths(env.scenario.fleet[i], env.scenario.available_actions(i))
-        actions = sorted(paths)
-        if cfg.safety_ttc > 0 and len(state) > 1:
-            actions = safe_actions(paths, np.delete(state, i, axis=0), cfg.safety_ttc)
+        actions = allowed_actions(paths, np.delete(state, i, axis=0), cfg.safety_ttc)
         outcomes = {a: paths[a][-1] for a in actions}
         p_cond = np.stack([vote_distribution(closest_actions(outcomes, c[:, 0], cfg.match_scale), actions,
                                              cfg.product_alpha) for c in cond])
