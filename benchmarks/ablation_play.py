@@ -34,6 +34,7 @@ class SearchRule:
     aggregate: Aggregate
     warm_start: bool
     grounded: bool = False
+    grounded_steps: int | None = None
 
 
 SEARCH_RULES = {"paper": SearchRule(Aggregate.MAX, False),      # Algorithm 1: the best of I x J
@@ -41,7 +42,10 @@ SEARCH_RULES = {"paper": SearchRule(Aggregate.MAX, False),      # Algorithm 1: t
                 "mean_warm": SearchRule(Aggregate.MEAN, True),  # ... and the last plan as a candidate
                 "grounded": SearchRule(Aggregate.MAX, False, True),   # Algorithm 1 on the real successors
                 "grounded_mean": SearchRule(Aggregate.MEAN, False, True),
-                "grounded_mean_warm": SearchRule(Aggregate.MEAN, True, True)}
+                "grounded_mean_warm": SearchRule(Aggregate.MEAN, True, True),
+                # the first 8 / 16 steps on their real successors, the rest on the imagined frames
+                "grounded_8": SearchRule(Aggregate.MAX, False, True, 8),
+                "grounded_16": SearchRule(Aggregate.MAX, False, True, 16)}
 PROPOSER_ALONE = "proposer alone"
 
 
@@ -274,7 +278,8 @@ def run_search_rule(args: argparse.Namespace, models: Models) -> dict:
             rule = SEARCH_RULES[name]
             row = f"{wm} / {name}"
             rows.append(row)
-            cfg = replace(base, aggregate=rule.aggregate, warm_start=rule.warm_start, score_grounded=rule.grounded)
+            cfg = replace(base, aggregate=rule.aggregate, warm_start=rule.warm_start, score_grounded=rule.grounded,
+                          grounded_steps=rule.grounded_steps)
             jobs += [({"variant": row, "world_model": wm, "rule": name},
                       Variant(cfg, hypotheses=hyps, world_model=wm, engine_partner=p if wm == "engine" else None), p)
                      for p in args.partners]

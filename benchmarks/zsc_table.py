@@ -112,10 +112,10 @@ METHODS: tuple[Method, ...] = (
     # About 2.5x the planning time, so not in the main job: --methods dizco_i10_j5.
     Method("dizco_i10_j5", "DiZCo with partner inference and the paper's offline search, I = 10, J = 5", "dizco",
            _dizco("infer", num_candidates=10, sims_per_candidate=5), default=False),
-    # Scored on the real successors of the imagined futures (PlannerConfig.score_grounded); opt-in
-    # until it is measured against the default on the training partners and the proxy.
-    Method("dizco_grounded", "DiZCo with partner inference, each imagined future scored on its real successors",
-           "dizco", _dizco("infer", score_grounded=True), default=False),
+    # Algorithm 1's scoring on the imagined frames (the default scores them on their real
+    # successors, PlannerConfig.score_grounded); opt-in: --methods dizco_frames.
+    Method("dizco_frames", "DiZCo with partner inference, each imagined future scored on its frames (Algorithm 1)",
+           "dizco", _dizco("infer", score_grounded=False), default=False),
     Method("proposer_only", "the action proposal model alone (no world model, no search)", "proposer_only",
            _proposer_only),
     Method("gamma_ha", "GAMMA-style: PPO vs partners sampled from the human-adapted VAE", "gamma_ha",

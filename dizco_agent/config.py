@@ -162,13 +162,22 @@ class PlannerConfig:
     # The rest of the previously chosen plan re-enters the search as a candidate that wins ties.
     warm_start: bool = False
     # Score each imagined trajectory on its real successors (the engine playing the candidate's
-    # actions, the partner's read from the imagined frames) instead of on the frames (search.py).
-    score_grounded: bool = False
+    # actions, the partner's read from the imagined frames) instead of on the frames (search.py;
+    # False is Algorithm 1's scoring). The world model then only has to say what the partner does.
+    # Switched on by a rule fixed before any proxy run (default if it beats frame scoring with the
+    # training partner bc_train on both layouts): search-rule ablation, n = 16, counter circuit
+    # 75.0 -> 85.0, multi-strategy 68.8 -> 83.8. About +6 ms per real-time plan.
+    score_grounded: bool = True
+    # With score_grounded: ground only the first k steps and score the rest on the imagined frames
+    # (None: all H steps). A plan played open loop drifts from what the re-planning agent will do.
+    grounded_steps: int | None = None
     sampler: SamplerConfig = field(default_factory=SamplerConfig)
     device: str = "auto"               # "auto" picks CUDA when present
     seed: int = 0
 
     def __post_init__(self):
+        if self.grounded_steps is not None and self.grounded_steps < 1:
+            raise ValueError(f"grounded_steps must be None or >= 1, got {self.grounded_steps}")
         try:
             object.__setattr__(self, "aggregate", Aggregate(self.aggregate))
         except ValueError:

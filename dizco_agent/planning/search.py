@@ -12,8 +12,8 @@ Ties (often: no imagined delivery within H steps) are broken by the mean return 
 over its J futures, then by the proposer's order, so that a plan that delivers in most
 imagined futures beats one that delivers in a lucky one.
 
-Three departures from the paper, all off by default (``PlannerConfig.aggregate``, ``warm_start``,
-``score_grounded``):
+Three departures from the paper (``PlannerConfig.aggregate``, ``warm_start``, ``score_grounded``;
+only the last is on by default):
 
 - ``Aggregate.MEAN`` ranks a candidate by its mean return over its J futures instead of its
   best one. The maximum over I x J rewards luck: with a partner that acts at random in part,
@@ -28,7 +28,11 @@ Three departures from the paper, all off by default (``PlannerConfig.aggregate``
   only it can (what this partner will do); the ego's part is exact. Scored on the imagined frames,
   a candidate is credited for whatever its imagined future shows, and the shipped world models
   follow a replaced first action in only about a third of windows, so the imagined return says
-  little about the candidate's own actions.
+  little about the candidate's own actions. A 32-step plan played open loop drifts from what the
+  re-planning agent will do (with ``bc_train`` on counter circuit, the grounded trajectories earn
+  0.46 shaped reward in their first 4 steps and 0.03-0.13 per 4 steps after step 8, the imagined
+  frames 0.6-0.9 throughout), so ``grounded_steps = k`` grounds only the first k steps and scores
+  the rest on the imagined frames.
 
 Shapes: history (N+1, W, H, 26); plans (I, H); futures (I, J, H, 20, W, H); returns (I, J).
 """
@@ -97,11 +101,12 @@ def search(state: EngineState, ego_seat: int, history: np.ndarray, proposer: Pro
            reward: PlaneReward, inverse: InverseDynamics, num_candidates: int, sims_per_candidate: int,
            plan_steps: int, reward_to_go: float, partner: PartnerCondition, seed: int = 0,
            aggregate: Aggregate = Aggregate.MAX, warm: np.ndarray | None = None,
-           score_grounded: bool = False) -> SearchResult:
+           score_grounded: bool = False, grounded_steps: int | None = None) -> SearchResult:
     """Algorithm 1 from the real ``state`` (one kitchen) with the ego in seat ``ego_seat``;
     ``warm`` (H,): an extra candidate placed first (see the module docstring); ``score_grounded``:
     score each trajectory on its real successors (``InverseDynamics.ground_batch``), not on the
-    imagined frames."""
+    imagined frames; ``grounded_steps``: only the first k steps (None: all H), the rest of the
+    trajectory scored on its imagined frames."""
     plans = np.asarray(proposer.propose(history, reward_to_go, num_candidates, seed), np.int64)
     if plans.ndim != 2 or plans.shape[0] != num_candidates:
         raise ValueError(f"proposer returned plans of shape {plans.shape}, expected ({num_candidates}, H)")
@@ -117,9 +122,17 @@ def search(state: EngineState, ego_seat: int, history: np.ndarray, proposer: Pro
                          f"({i_n}, {j_n}, {plans.shape[1]}, 20, W, H)")
     s0 = np.repeat(history[-1][None], i_n * j_n, axis=0)
     flat = futures.reshape(i_n * j_n, *futures.shape[2:])
+    k = plans.shape[1] if grounded_steps is None else min(int(grounded_steps), plans.shape[1])
     if score_grounded:
-        flat = inverse.ground_batch(state, flat, ego_seat, np.repeat(plans, j_n, axis=0))
-    returns = reward.trajectory_return(s0, flat).reshape(i_n, j_n)
+        real = inverse.ground_batch(state, flat[:, :k], ego_seat, np.repeat(plans, j_n, axis=0))
+        returns = reward.trajectory_return(s0, real)
+        if k < plans.shape[1]:
+            # The tail's transitions are the imagined ones (frame k-1 -> k on), not grounded frame
+            # k-1 -> imagined frame k, which would credit whatever the two disagree about.
+            returns = returns + reward.trajectory_return(flat[:, k - 1], flat[:, k:])
+        returns = returns.reshape(i_n, j_n)
+    else:
+        returns = reward.trajectory_return(s0, flat).reshape(i_n, j_n)
     i, j = choose(returns, aggregate)
     # Only the executed prefix is grounded: the rest of the plan is never played.
     grounded = inverse.ground_plan(state, futures[i, j, :plan_steps], ego_seat, plan=plans[i])

@@ -174,3 +174,20 @@ def test_unknown_aggregate_is_an_error_that_lists_the_valid_ones():
     assert PlannerConfig(aggregate="mean").aggregate.value == "mean"
     with pytest.raises(ValueError, match="unknown aggregate 'median'.*max, mean"):
         PlannerConfig(aggregate="median")
+
+
+def test_grounded_steps_must_be_positive_and_reach_the_search(monkeypatch):
+    with pytest.raises(ValueError, match="grounded_steps must be None or >= 1, got 0"):
+        PlannerConfig(grounded_steps=0)
+    import dizco_agent.policy as policy_module
+    seen = []
+    real_search = policy_module.search
+
+    def spy(*args, **kwargs):
+        seen.append((kwargs["score_grounded"], kwargs["grounded_steps"]))
+        return real_search(*args, **kwargs)
+    monkeypatch.setattr(policy_module, "search", spy)
+    agent = _tiny_agent(grounded_steps=4)
+    obs, _ = overcooked_v0.parallel_env(obs_type="lossless").reset(seed=0)
+    agent.act(obs["player_0"])
+    assert seen == [(True, 4)]

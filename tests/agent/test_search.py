@@ -109,6 +109,23 @@ def test_grounded_scores_credit_only_the_plan_that_really_delivers():
     assert grounded.returns[:, 0].tolist() == [0.0, 20.0] and grounded.best[0] == 1
 
 
+def test_grounding_a_prefix_scores_the_rest_of_the_trajectory_on_its_imagined_frames():
+    layout = load_layout("counter_circuit")
+    state = _soup_at_window_state()
+    stay = [Action.STAY] * 8
+    deliver = [Action.SOUTH, Action.EAST, Action.INTERACT] + [Action.STAY] * 5    # delivers at step 3
+    imaginer = PlanBlindImaginer(EngineImaginer(layout, Stay()), source=1)   # all imagine the delivery
+    history = encode_lossless(layout, state, 400)[:, 0]
+    kw = dict(num_candidates=2, sims_per_candidate=1, plan_steps=4, reward_to_go=150.0,
+              partner=PartnerCondition.unconditional(), score_grounded=True)
+    args = (state, 0, history, FixedPlans([stay, deliver]), imaginer, PlaneReward(layout), InverseDynamics(layout))
+    # Grounding 2 steps leaves the imagined delivery in the tail: both plans are credited with it.
+    assert search(*args, **kw, grounded_steps=2).returns[:, 0].tolist() == [20.0, 20.0]
+    # Grounding 3 covers it: only the plan that really delivers keeps it; k >= H is all grounded.
+    for k in (3, 8, 100):
+        assert search(*args, **kw, grounded_steps=k).returns[:, 0].tolist() == [0.0, 20.0]
+
+
 def test_heuristic_and_random_proposers_make_valid_plans():
     layout = load_layout("counter_circuit")
     state = _soup_at_window_state()

@@ -106,11 +106,14 @@ def test_zsc_table_paper_search_budget_row_is_opt_in():
     assert "dizco_i10_j5" not in defaults and "dizco_infer" in defaults
 
 
-def test_zsc_table_grounded_scoring_row_is_opt_in():
+def test_zsc_table_frame_scoring_row_is_opt_in_and_the_default_scores_grounded():
     from benchmarks import zsc_table
-    method = next(m for m in zsc_table.METHODS if m.name == "dizco_grounded")
+    method = next(m for m in zsc_table.METHODS if m.name == "dizco_frames")
     assert not method.default and method.paper_key == "dizco"
+    default = next(m for m in zsc_table.METHODS if m.name == "dizco_infer").factory("multi_strategy", 5).make()
+    assert default.planner_cfg.score_grounded
+    default.close()
     agent = method.factory("multi_strategy", 5).make()
-    assert agent.planner_cfg.score_grounded and agent.planner_cfg.partner_mode == "infer"
+    assert not agent.planner_cfg.score_grounded and agent.planner_cfg.partner_mode == "infer"
     assert (agent.planner_cfg.num_candidates, agent.planner_cfg.sims_per_candidate) == (5, 2)
     agent.close()
