@@ -55,7 +55,9 @@ def test_session_ticks_at_once_with_a_slow_planner():
         return [3, 3, 2, 2]
 
     rt = AgentRuntime(stuck_planner, RuntimeConfig(queue_size=8, replan_threshold=2))
-    s = GameSession(GameConfig(horizon=15), make_seat(rt), "slow")
+    # A 200 ms budget: far under the planner's 10 s, and above what a loaded machine's scheduler
+    # may add to one call (at 20 ms this failed with two training jobs on the 2 cores).
+    s = GameSession(GameConfig(horizon=15, agent_budget_ms=200.0), make_seat(rt), "slow")
     s.start()
     human = Scripted()
     while not s.done:
