@@ -116,6 +116,9 @@ METHODS: tuple[Method, ...] = (
     # successors, PlannerConfig.score_grounded); opt-in: --methods dizco_frames.
     Method("dizco_frames", "DiZCo with partner inference, each imagined future scored on its frames (Algorithm 1)",
            "dizco", _dizco("infer", score_grounded=False), default=False),
+    # Re-planning every step instead of every 2 (PlannerConfig.plan_steps = 1): twice the planning.
+    Method("dizco_replan1", "DiZCo with partner inference, re-planning every step", "dizco",
+           _dizco("infer", plan_steps=1), default=False),
     Method("proposer_only", "the action proposal model alone (no world model, no search)", "proposer_only",
            _proposer_only),
     Method("gamma_ha", "GAMMA-style: PPO vs partners sampled from the human-adapted VAE", "gamma_ha",

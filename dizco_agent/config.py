@@ -131,7 +131,10 @@ class PlannerConfig:
     # a quarter of a second open-loop; our proposer's sequences drift from the partner within a few
     # steps. Picked with the training partner bc_train only (4 episodes per seat, counter circuit):
     # proposer alone 15 at H_plan 8, 30 at 4, 60 at 2, 67.5 at 1; full DiZCo 20 at 8, 40 at 2
-    # (2 per seat). 2 keeps a plan every other step within the real-time budget.
+    # (2 per seat). 2 keeps a plan every other step within the real-time budget. Synchronous play
+    # only (the asynchronous runtime grounds RuntimeConfig.async_plan_steps). With grounded scoring,
+    # bc_train, n = 16 (search-rule ablation): 1 beats 2, counter circuit 91.2 vs 85.0, multi-strategy
+    # 90.0 vs 83.8, for twice the planning; opt-in row dizco_replan1 until the tables are rerun.
     plan_steps: int = 2
     # The reward-to-go asked of the proposer. The paper's 150 asked the proposer trained on the
     # scripted expert's data (returns 13-214 per episode over the partners) for the play of episodes
@@ -169,7 +172,9 @@ class PlannerConfig:
     # 75.0 -> 85.0, multi-strategy 68.8 -> 83.8. About +6 ms per real-time plan.
     score_grounded: bool = True
     # With score_grounded: ground only the first k steps and score the rest on the imagined frames
-    # (None: all H steps). A plan played open loop drifts from what the re-planning agent will do.
+    # (None: all H steps). A plan played open loop drifts from what the re-planning agent will do,
+    # but the imagined tail is worse: with bc_train, n = 16, counter circuit 86.2 at k = 8, 81.2 at
+    # 16, 85.0 at None; multi-strategy 76.2, 68.8, 83.8 (search-rule ablation).
     grounded_steps: int | None = None
     sampler: SamplerConfig = field(default_factory=SamplerConfig)
     device: str = "auto"               # "auto" picks CUDA when present

@@ -248,6 +248,11 @@ class DizcoPolicy(PolicyBase):
             return None
         return np.concatenate([plan[shift:], np.full(shift, int(Action.STAY), np.int64)])
 
+    @property
+    def plans_made(self) -> int:
+        """Searches run so far (``last_search`` is the latest)."""
+        return self._plans
+
     def planned(self) -> list[int]:
         return self.runtime.planned()
 

@@ -130,8 +130,8 @@ class PlaneReward:
             r = r + self.cfg.shaping_weight * self.shaping(prev, nxt)
         return r
 
-    def trajectory_return(self, s0, futures) -> np.ndarray:
-        """(B,) sum over k of R(tau_k, tau_{k+1}) with tau_0 = s0 and tau_1..H = futures.
+    def step_rewards(self, s0, futures) -> np.ndarray:
+        """(B, H) R(tau_k, tau_{k+1}) for k < H, with tau_0 = s0 and tau_1..H = futures.
 
         ``s0`` (B, W, H, 26) full planes or (B, 20, W, H) dynamic; ``futures`` (B, H, 20, W, H).
         """
@@ -141,4 +141,8 @@ class PlaneReward:
         if fut.ndim != 5 or s0.shape != fut.shape[:1] + fut.shape[2:]:
             raise ValueError(f"s0 {s0.shape} and futures {fut.shape} do not fit (B, H, 20, W, H)")
         frames = np.concatenate([s0[:, None], fut], axis=1)
-        return self(frames[:, :-1], frames[:, 1:]).sum(axis=1)
+        return self(frames[:, :-1], frames[:, 1:])
+
+    def trajectory_return(self, s0, futures) -> np.ndarray:
+        """(B,) the sum of ``step_rewards``: the imagined return the search ranks by."""
+        return self.step_rewards(s0, futures).sum(axis=1)

@@ -32,7 +32,7 @@ only the last is on by default):
   re-planning agent will do (with ``bc_train`` on counter circuit, the grounded trajectories earn
   0.46 shaped reward in their first 4 steps and 0.03-0.13 per 4 steps after step 8, the imagined
   frames 0.6-0.9 throughout), so ``grounded_steps = k`` grounds only the first k steps and scores
-  the rest on the imagined frames.
+  the rest on the imagined frames (off: with ``bc_train`` it scored no better than grounding all H).
 
 Shapes: history (N+1, W, H, 26); plans (I, H); futures (I, J, H, 20, W, H); returns (I, J).
 """

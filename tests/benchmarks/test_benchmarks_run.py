@@ -106,6 +106,16 @@ def test_zsc_table_paper_search_budget_row_is_opt_in():
     assert "dizco_i10_j5" not in defaults and "dizco_infer" in defaults
 
 
+def test_zsc_table_replan_every_step_row_is_opt_in():
+    from benchmarks import zsc_table
+    method = next(m for m in zsc_table.METHODS if m.name == "dizco_replan1")
+    assert not method.default and method.paper_key == "dizco"
+    agent = method.factory("counter_circuit", 2).make()
+    from dizco_agent.config import PlannerConfig
+    assert agent.planner_cfg.plan_steps == 1 != PlannerConfig().plan_steps and agent.planner_cfg.score_grounded
+    agent.close()
+
+
 def test_zsc_table_frame_scoring_row_is_opt_in_and_the_default_scores_grounded():
     from benchmarks import zsc_table
     method = next(m for m in zsc_table.METHODS if m.name == "dizco_frames")
