@@ -23,19 +23,14 @@ from baselines.evaluate import play_pair
 from baselines.registry import HELD_OUT
 from dizco_agent import DizcoPolicy
 from dizco_agent.planning.reward import PlaneReward
+from dizco_envs.atomic_file import atomic_write
 
 
 class RecordingReward:
-    """The agent's reward function, keeping each full-horizon scoring call's per-step rewards."""
+    """The agent's reward function as the search uses it, keeping each scoring call's per-step rewards."""
 
     def __init__(self, inner: PlaneReward):
         self.inner, self.calls = inner, []
-
-    def __call__(self, prev, nxt):
-        return self.inner(prev, nxt)
-
-    def step_rewards(self, s0, futures):
-        return self.inner.step_rewards(s0, futures)
 
     def trajectory_return(self, s0, futures) -> np.ndarray:
         steps = self.inner.step_rewards(s0, futures)
@@ -108,10 +103,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     for k, v in out.items():
         print(f"{k}: {v}")
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        tmp = args.json.with_suffix(".tmp")
-        tmp.write_text(json.dumps(out, indent=1))
-        tmp.replace(args.json)
+        atomic_write(args.json, lambda tmp: Path(tmp).write_text(json.dumps(out, indent=1)))
 
 
 if __name__ == "__main__":

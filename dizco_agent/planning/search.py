@@ -122,8 +122,8 @@ def search(state: EngineState, ego_seat: int, history: np.ndarray, proposer: Pro
                          f"({i_n}, {j_n}, {plans.shape[1]}, 20, W, H)")
     s0 = np.repeat(history[-1][None], i_n * j_n, axis=0)
     flat = futures.reshape(i_n * j_n, *futures.shape[2:])
-    k = plans.shape[1] if grounded_steps is None else min(int(grounded_steps), plans.shape[1])
     if score_grounded:
+        k = plans.shape[1] if grounded_steps is None else min(int(grounded_steps), plans.shape[1])
         real = inverse.ground_batch(state, flat[:, :k], ego_seat, np.repeat(plans, j_n, axis=0))
         returns = reward.trajectory_return(s0, real)
         if k < plans.shape[1]:
