@@ -36,7 +36,7 @@ import torch.nn.functional as F
 from safetensors.torch import load_file, save_file
 from torch import nn
 
-from dizco_envs.atomic_file import atomic_write
+from dizco_envs.atomic_file import atomic_write, atomic_write_json
 from dizco_envs.overcooked.constants import NUM_ACTIONS
 from dizco_envs.overcooked.layouts import load_layout
 from dizco_envs.overcooked.observations import ObsType
@@ -175,8 +175,7 @@ def save_vae(model: GammaVAE, meta: dict[str, Any], stem: Path, bank: tuple[np.n
         tensors["z_bank_std"] = torch.from_numpy(bank[1]).to(torch.float16)
     stem = Path(stem)
     atomic_write(stem.with_suffix(".safetensors"), lambda p: save_file(tensors, p))
-    text = json.dumps(meta, indent=1, default=list)
-    atomic_write(stem.with_suffix(".json"), lambda p: Path(p).write_text(text))
+    atomic_write_json(stem.with_suffix(".json"), meta, default=list)
     return stem
 
 

@@ -16,7 +16,7 @@ import torch
 from safetensors.torch import load_file, save_file
 from torch import nn
 
-from dizco_envs.atomic_file import atomic_write
+from dizco_envs.atomic_file import atomic_write, atomic_write_json
 from dizco_envs.overcooked.observations import ObsType
 
 from .policy import PolicyBase
@@ -67,8 +67,7 @@ def save_actor(actor: MlpActor, meta: ActorMeta, path_stem: Path) -> None:
     path_stem = Path(path_stem)
     tensors = {k: v.detach().to(torch.float16).contiguous() for k, v in actor.state_dict().items()}
     atomic_write(path_stem.with_suffix(".safetensors"), lambda p: save_file(tensors, p))
-    text = json.dumps(meta.__dict__, indent=1, default=list)
-    atomic_write(path_stem.with_suffix(".json"), lambda p: Path(p).write_text(text))
+    atomic_write_json(path_stem.with_suffix(".json"), meta.__dict__, default=list)
 
 
 def load_actor(path_stem: Path, layout: str | None = None) -> tuple[MlpActor, ActorMeta]:

@@ -14,7 +14,6 @@ means the same as a row of another; only the knob under study changes.
 from __future__ import annotations
 
 import argparse
-import json
 import shlex
 import sys
 from dataclasses import dataclass, replace
@@ -266,13 +265,6 @@ def header(name: str, args: argparse.Namespace, models: Models, argv: Sequence[s
 def output_paths(name: str, args: argparse.Namespace) -> tuple[Path, Path]:
     stem = f"ablation_{name}_{args.layout}"
     return (args.json or RESULTS / f"{stem}.json", args.png or RESULTS / f"{stem}.png")
-
-
-def write_json(result: dict, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(result, indent=1))
-    tmp.replace(path)
 
 
 def new_figure(ncols: int = 1, width: float = 6.0, height: float = 4.0):

@@ -70,10 +70,12 @@ from typing import Callable, Sequence
 
 import torch
 
+from dizco_envs.atomic_file import atomic_write_json
+
 from . import ablation_play as play
 from . import ablation_realtime as realtime
 from . import ablation_world_model as world_model
-from .ablation_common import TINY_NOTE, Models, header, load_models, output_paths, write_json
+from .ablation_common import TINY_NOTE, Models, header, load_models, output_paths
 
 
 @dataclass(frozen=True)
@@ -136,7 +138,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"WARNING: {TINY_NOTE}")
     print(cmd.markdown(result))
     cmd.plot(result, png_path)
-    write_json(result, json_path)
+    atomic_write_json(json_path, result)
     print(f"json: {json_path}\nplot: {png_path}\nwall: {result['wall_s']} s")
     return 0
 

@@ -41,8 +41,8 @@ from typing import Any
 import numpy as np
 
 from dizco_agent.driving.dataset import ExpertDataConfig
-from dizco_agent.train import _write_json
 from dizco_envs import highway_merge_v0
+from dizco_envs.atomic_file import atomic_write_json
 from dizco_envs.highway.scenario import IDLE, TARGET_SPEEDS
 
 METHODS = ("dizco_composed", "dizco_nearest", "tree_search", "idm", "ppo", "dizco_product")
@@ -232,11 +232,11 @@ def main(argv: list[str] | None = None) -> int:
         rows.append({**summarise(method, n, eps), "setup": setups[method]})
         bar.set_postfix(method=method, n=n, reward=f"{rows[-1]['reward']:.2f}")
         if a.json:
-            _write_json(Path(a.json), {"rows": rows})
+            atomic_write_json(Path(a.json), {"rows": rows})
     bar.close()
     rows.sort(key=lambda r: (METHODS.index(r["method"]), r["n_vehicles"]))
     if a.json:
-        _write_json(Path(a.json), {"rows": rows})
+        atomic_write_json(Path(a.json), {"rows": rows})
     if a.png:
         plot(rows, a.png)
     print(f"{'method':16s} {'N':>2s} {'reward':>14s} {'distance':>9s} {'speed':>6s} {'collisions':>10s}")

@@ -24,7 +24,7 @@ import torch
 from dizco_agent.config import SamplerConfig
 from dizco_agent.driving.train import DEFAULT_MODEL, load_world_model
 from dizco_agent.driving.world_model import DrivingWorldModel
-from dizco_agent.train import _write_json
+from dizco_envs.atomic_file import atomic_write_json
 
 EGO = [1.0, 100.0, 4.0, 30.0, 0.0, 1.0, 0.0]
 AHEAD = [1.0, 130.0, 4.0, 15.0, 0.0, 1.0, 0.0]
@@ -67,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     for r in rows:
         print(f"{r['scene']:14s} {r['left_lane']:9.2f} {r['braked']:7.2f} {r['speed_3s']:9.1f}")
     if a.json:
-        _write_json(Path(a.json), {"world_model": meta.get("command"), "samples": a.samples, "seed": a.seed,
+        atomic_write_json(Path(a.json), {"world_model": meta.get("command"), "samples": a.samples, "seed": a.seed,
                                    "rows": rows})
     return 0
 

@@ -12,7 +12,6 @@ expert``): the held-out human proxy is not consulted, so choosing by it leaks no
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +19,7 @@ from tqdm import tqdm
 
 from baselines import registry
 from baselines.evaluate import play_both_seats
-from dizco_envs.atomic_file import atomic_write
+from dizco_envs.atomic_file import atomic_write_json
 from dizco_envs.overcooked.layouts import available_layouts
 
 COOPERATORS = ("expert", "fcp", "mep", "comedi", "gamma", "gamma_ha", "ppo_bc")
@@ -60,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {r['policy']} | {r['mean']:.1f} | {r['zeros']}/{r['partners']} | {bc} |")
     if args.json:
         doc = {"layout": args.layout, "episodes_per_seat": args.episodes, "seed": args.seed, "rows": rows}
-        atomic_write(args.json, lambda tmp: Path(tmp).write_text(json.dumps(doc, indent=1)))
+        atomic_write_json(args.json, doc)
     return 0
 
 

@@ -11,7 +11,6 @@ of 4 steps over H. A diagnostic, not a score: the held-out partners are refused,
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 from typing import Sequence
 
@@ -23,7 +22,7 @@ from baselines.evaluate import play_pair
 from baselines.registry import HELD_OUT
 from dizco_agent import DizcoPolicy
 from dizco_agent.planning.reward import PlaneReward
-from dizco_envs.atomic_file import atomic_write
+from dizco_envs.atomic_file import atomic_write_json
 
 
 class RecordingReward:
@@ -103,7 +102,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     for k, v in out.items():
         print(f"{k}: {v}")
     if args.json:
-        atomic_write(args.json, lambda tmp: Path(tmp).write_text(json.dumps(out, indent=1)))
+        atomic_write_json(args.json, out)
 
 
 if __name__ == "__main__":

@@ -8,9 +8,9 @@ held-out ``human_proxy`` over 400-step episodes, mean ± std over ``--episodes``
 EACH seat (the method as player_0, then as player_1; reported together, and per seat in the
 JSON), beside the paper's figure. A method whose checkpoints are not shipped on a layout is
 listed as "not shipped" - never filled in. Seeds are fixed and printed. The default of 5
-episodes per seat keeps the main job near 25 minutes on 2 cores: a DiZCo cell re-plans every
-other step (about 30 s per 400-step episode on one core); ``--episodes 10`` gives the 20
-episodes per cell of the issue's target in about twice the time. ``--merge`` fills a JSON table
+episodes per seat keeps the main job near an hour on 2 cores: a DiZCo agent re-plans every step
+(a 400-step episode takes about 80 s on one core); ``--episodes 10`` gives the 20 episodes per
+cell of the issue's target in about twice the time. ``--merge`` fills a JSON table
 one method and layout at a time (same episodes and seed; cells of other runs are kept).
 
 The Multi-Strategy proxy: no human data exists for that layout, so its ``human_proxy`` is the
@@ -33,7 +33,7 @@ from tqdm import tqdm
 from baselines import registry
 from baselines.evaluate import play_pair
 from baselines.policy import Policy
-from dizco_envs.atomic_file import atomic_write
+from dizco_envs.atomic_file import atomic_write_json
 
 # The paper's table (team reward with the held-out human proxy; Counter Circuit, Multi-Strategy).
 PAPER = {
@@ -109,16 +109,21 @@ METHODS: tuple[Method, ...] = (
     Method("dizco_infer", "DiZCo, partner inferred online from recent history", "dizco", _dizco("infer")),
     Method("dizco_uncond", "DiZCo, unconditional world model (dropped partner id)", "dizco", _dizco("unconditional")),
     # The paper's offline search budget; the shipped default is its real-time one (I = 5, J = 2).
-    # About 2.5x the planning time, so not in the main job: --methods dizco_i10_j5.
-    Method("dizco_i10_j5", "DiZCo with partner inference and the paper's offline search, I = 10, J = 5", "dizco",
-           _dizco("infer", num_candidates=10, sims_per_candidate=5), default=False),
+    # About 2.5x the planning time, so not in the main job: --methods dizco_i10_j5. Pinned to the
+    # planner it was measured with (Algorithm 1's scoring on the frames, a plan every 2 steps).
+    Method("dizco_i10_j5", "DiZCo with partner inference and the paper's offline search, I = 10, J = 5, "
+           "scored on the imagined frames, re-planning every 2 steps", "dizco",
+           _dizco("infer", num_candidates=10, sims_per_candidate=5, score_grounded=False, plan_steps=2),
+           default=False),
     # Algorithm 1's scoring on the imagined frames (the default scores them on their real
-    # successors, PlannerConfig.score_grounded); opt-in: --methods dizco_frames.
-    Method("dizco_frames", "DiZCo with partner inference, each imagined future scored on its frames (Algorithm 1)",
-           "dizco", _dizco("infer", score_grounded=False), default=False),
-    # Re-planning every step instead of every 2 (PlannerConfig.plan_steps = 1): twice the planning.
-    Method("dizco_replan1", "DiZCo with partner inference, re-planning every step", "dizco",
-           _dizco("infer", plan_steps=1), default=False),
+    # successors, PlannerConfig.score_grounded), re-planning every 2 steps as when it was the
+    # default; opt-in: --methods dizco_frames.
+    Method("dizco_frames", "DiZCo with partner inference, each imagined future scored on its frames (Algorithm 1), "
+           "re-planning every 2 steps", "dizco", _dizco("infer", score_grounded=False, plan_steps=2), default=False),
+    # The previous default, re-planning every 2 steps (PlannerConfig.plan_steps is 1 since): half
+    # the planning; opt-in: --methods dizco_replan2.
+    Method("dizco_replan2", "DiZCo with partner inference, re-planning every 2 steps", "dizco",
+           _dizco("infer", plan_steps=2), default=False),
     Method("proposer_only", "the action proposal model alone (no world model, no search)", "proposer_only",
            _proposer_only),
     Method("gamma_ha", "GAMMA-style: PPO vs partners sampled from the human-adapted VAE", "gamma_ha",
@@ -240,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
                "episodes_per_seat": args.episodes, "wall_s": round(time.perf_counter() - t0, 1)}
         if args.merge:   # wall time of this run only; the kept rows came from earlier runs
             doc["merged"] = True
-        atomic_write(args.json, lambda tmp: Path(tmp).write_text(json.dumps(doc, indent=1)))
+        atomic_write_json(args.json, doc)
     print(f"\nwall time {time.perf_counter() - t0:.0f} s ({args.workers} worker processes)")
     return 0
 

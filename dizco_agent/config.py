@@ -131,11 +131,12 @@ class PlannerConfig:
     # a quarter of a second open-loop; our proposer's sequences drift from the partner within a few
     # steps. Picked with the training partner bc_train only (4 episodes per seat, counter circuit):
     # proposer alone 15 at H_plan 8, 30 at 4, 60 at 2, 67.5 at 1; full DiZCo 20 at 8, 40 at 2
-    # (2 per seat). 2 keeps a plan every other step within the real-time budget. Synchronous play
-    # only (the asynchronous runtime grounds RuntimeConfig.async_plan_steps). With grounded scoring,
-    # bc_train, n = 16 (search-rule ablation): 1 beats 2, counter circuit 91.2 vs 85.0, multi-strategy
-    # 90.0 vs 83.8, for twice the planning; opt-in row dizco_replan1 until the tables are rerun.
-    plan_steps: int = 2
+    # (2 per seat); 2 was the default until grounded scoring. Synchronous play only (the
+    # asynchronous runtime grounds RuntimeConfig.async_plan_steps). With grounded scoring, bc_train,
+    # n = 16 (search-rule ablation): 1 beats 2, counter circuit 91.2 vs 85.0, multi-strategy 90.0 vs
+    # 83.8, so it is 1 by the switch rule fixed before any proxy run, for twice the planning (a plan
+    # is ~130 ms on 2 cores, inside a live tick). The previous default is the zsc row dizco_replan2.
+    plan_steps: int = 1
     # The reward-to-go asked of the proposer. The paper's 150 asked the proposer trained on the
     # scripted expert's data (returns 13-214 per episode over the partners) for the play of episodes
     # with its strongest partners, in which the partner does much of the work. Picked with the
@@ -197,7 +198,7 @@ class RuntimeConfig:
     queue_size: int = 32               # H_fixed actions at most
     # Re-plan when fewer actions than this remain. 8 (= async_plan_steps) re-plans as soon as a
     # plan lands, so each plays only the 1-2 ticks the next one takes, as the synchronous agent
-    # re-plans every 2 steps; at 4 each plan played ~5 steps open-loop. With lookahead, vs the
+    # re-plans every 1-2 steps; at 4 each plan played ~5 steps open-loop. With lookahead, vs the
     # training partner bc_train (real-time ablation, counter circuit, n = 10 over seeds 0 and 7):
     # 38.0 at 8, 15.0 at 4 (n = 4); without lookahead 20.0 at 8.
     replan_threshold: int = 8

@@ -42,12 +42,17 @@ import numpy as np
 import torch
 
 from baselines import config_cli
-from dizco_envs.atomic_file import atomic_write
+from dizco_envs.atomic_file import atomic_write_json
 from dizco_envs.overcooked.constants import Action
 
 from .config import DataConfig, PlannerConfig
 from .dataset import format_summary, generate
 from .policy import CHECKPOINTS
+
+
+# The learner re-plans every 2 steps: the shipped DAgger data were made so when that was the
+# planner's default (PlannerConfig.plan_steps is 1 since); pinned so the data command reproduces them.
+LEARNER_PLANNER = PlannerConfig(plan_steps=2)
 
 
 @dataclass(frozen=True)
@@ -75,7 +80,7 @@ class ProposerLearner:
     elsewhere the expert's.
     """
 
-    def __init__(self, model, cfg: DaggerConfig, planner: PlannerConfig = PlannerConfig()):
+    def __init__(self, model, cfg: DaggerConfig, planner: PlannerConfig = LEARNER_PLANNER):
         if not 1 <= cfg.learner_min_steps <= cfg.learner_max_steps:
             raise ValueError(f"learner steps must satisfy 1 <= min <= max, got "
                              f"{cfg.learner_min_steps}..{cfg.learner_max_steps}")
@@ -140,12 +145,11 @@ def _check_dagger_config(folder: Path, doc: dict) -> None:
             raise ValueError(f"{folder} holds DAgger data of another learner or schedule ({old}); "
                              f"use another --out or remove it")
     folder.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(doc, indent=1)
-    atomic_write(path, lambda p: Path(p).write_text(text))
+    atomic_write_json(path, doc)
 
 
 def generate_dagger(cfg: DaggerConfig, out: str | Path, partners=None, progress: bool = True,
-                    planner: PlannerConfig = PlannerConfig()) -> dict:
+                    planner: PlannerConfig = LEARNER_PLANNER) -> dict:
     """Write the DAgger shards of every training partner into ``out``; returns the summary."""
     from .train import load_model
     stem = cfg.learner_path()

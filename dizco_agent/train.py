@@ -42,7 +42,7 @@ from torch.utils.data import default_collate
 from dizco_agent.config import ProposerConfig, WorldModelConfig
 from dizco_agent.models.proposer import ActionProposer
 from dizco_agent.models.world_model import WorldModel
-from dizco_envs.atomic_file import atomic_write
+from dizco_envs.atomic_file import atomic_write, atomic_write_json
 from dizco_envs.overcooked.layouts import load_layout
 
 FORMAT_VERSION = 1
@@ -95,11 +95,6 @@ def config_from_dict(cls: type, raw: dict[str, Any]) -> Any:
 
 
 
-def _write_json(path: Path, obj: dict[str, Any]) -> None:
-    text = json.dumps(obj, indent=1)
-    atomic_write(path, lambda p: Path(p).write_text(text))
-
-
 def get_batch(dataset, indices: torch.Tensor) -> dict[str, Any]:
     """The windows at ``indices`` stacked into tensors (non-array fields are passed through)."""
     if hasattr(dataset, "get_batch"):
@@ -135,7 +130,7 @@ def _save_checkpoint(run_dir: Path, model: nn.Module, ema: nn.Module, opt: torch
     tensors.update({f"ema.{k}": v.detach().float().contiguous() for k, v in ema.state_dict().items()})
     atomic_write(stem.with_suffix(".safetensors"), lambda p: save_file(tensors, p))
     atomic_write(stem.with_suffix(".pt"), lambda p: torch.save(opt.state_dict(), p))
-    _write_json(stem.with_suffix(".json"), meta)                   # last: marks the checkpoint complete
+    atomic_write_json(stem.with_suffix(".json"), meta)             # last: marks the checkpoint complete
     old = sorted((run_dir / "checkpoints").glob("step_*.json"))[:-keep] if keep > 0 else []
     for j in old:
         for suffix in (".json", ".safetensors", ".pt"):
@@ -271,7 +266,7 @@ def export_model(model: nn.Module, kind: str, path_stem: str | Path, command: st
             "normalizer": {"lo": state["normalizer.lo"].tolist(), "hi": state["normalizer.hi"].tolist()},
             "command": shlex.join(sys.argv) if command is None else command, **(extra or {})}
     atomic_write(path_stem.with_suffix(".safetensors"), lambda p: save_file(state, p))
-    _write_json(path_stem.with_suffix(".json"), meta)
+    atomic_write_json(path_stem.with_suffix(".json"), meta)
     return path_stem
 
 

@@ -5,10 +5,11 @@ project's long jobs resumable. Files are world-readable (0644): they are shipped
 """
 from __future__ import annotations
 
+import json
 import os
 import tempfile
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 
 def atomic_write(path: Path, write: Callable[[str], None]) -> None:
@@ -24,3 +25,9 @@ def atomic_write(path: Path, write: Callable[[str], None]) -> None:
     finally:
         if os.path.exists(tmp):
             os.remove(tmp)
+
+
+def atomic_write_json(path: Path, obj: Any, default: Callable[[Any], Any] | None = None) -> None:
+    """``obj`` as indented JSON at ``path``; serialised first, so a bad object leaves no file."""
+    text = json.dumps(obj, indent=1, default=default)
+    atomic_write(path, lambda tmp: Path(tmp).write_text(text))

@@ -53,8 +53,7 @@ from typing import Sequence
 import numpy as np
 
 from baselines.tree_search import TreeSearchConfig, TreeSearchExpert
-from dizco_agent.train import _write_json
-from dizco_envs.atomic_file import atomic_write
+from dizco_envs.atomic_file import atomic_write, atomic_write_json
 from dizco_envs import highway_merge_v0
 from dizco_envs.highway.scenario import TARGET_SPEEDS, MergeConfig
 
@@ -149,7 +148,7 @@ def collect(out_dir: str | Path, cfg: ExpertDataConfig = ExpertDataConfig(), pro
         old.setdefault("keep_lane_frac", 0.0)
         if old != want:
             raise ValueError(f"{out} holds expert data made with {old}, not {want}; use another folder")
-    _write_json(manifest, {"config": asdict(cfg), "format": "one npz per episode (see dizco_agent.driving.dataset)"})
+    atomic_write_json(manifest, {"config": asdict(cfg), "format": "one npz per episode (see dizco_agent.driving.dataset)"})
     todo = [k for k in range(cfg.episodes) if not _episode_path(out, k).exists()]
     from tqdm import tqdm
     bar = tqdm(total=cfg.episodes, initial=cfg.episodes - len(todo), desc="expert episodes", disable=not progress)

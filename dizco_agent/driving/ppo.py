@@ -12,7 +12,6 @@ Hyper-parameters follow highway-env's SB3 PPO example (two 256-unit layers, lr 5
 from __future__ import annotations
 
 import argparse
-import json
 import shlex
 import sys
 import time
@@ -21,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from dizco_envs import highway_merge_v0
-from dizco_envs.atomic_file import atomic_write
+from dizco_envs.atomic_file import atomic_write, atomic_write_json
 from dizco_envs.highway.scenario import MergeConfig
 from dizco_envs.highway_merge_v0 import HighwayMergeParallelEnv, agent_index
 
@@ -79,8 +78,7 @@ def train_ppo(out: str | Path, steps: int = 100_000, seed: int = 0, n_envs: int 
                                              "n_vehicles": 2, "randomize_ego": True},
               "timesteps": int(model.num_timesteps), "final_mean_return": None if np.isnan(final) else round(final, 3),
               "wall_s_this_run": round(time.time() - start, 1)}
-    text = json.dumps(record, indent=1)
-    atomic_write(out.with_suffix(".json"), lambda tmp: Path(tmp).write_text(text))
+    atomic_write_json(out.with_suffix(".json"), record)
     return model
 
 

@@ -24,7 +24,7 @@ from typing import Any
 from safetensors.torch import load_file, save_file
 
 from dizco_agent import train as core
-from dizco_envs.atomic_file import atomic_write
+from dizco_envs.atomic_file import atomic_write, atomic_write_json
 
 from .dataset import DrivingWindows, load_episodes
 from .world_model import DrivingWorldModel, DrivingWorldModelConfig
@@ -52,7 +52,7 @@ def export_world_model(model: DrivingWorldModel, path_stem: str | Path, command:
             "num_parameters": sum(p.numel() for p in model.parameters()),
             "command": shlex.join(sys.argv) if command is None else command, **(extra or {})}
     atomic_write(path_stem.with_suffix(".safetensors"), lambda p: save_file(state, p))
-    core._write_json(path_stem.with_suffix(".json"), meta)
+    atomic_write_json(path_stem.with_suffix(".json"), meta)
     return path_stem
 
 

@@ -13,9 +13,7 @@ kind of ingredient; a mixed soup (possible on layouts with tomatoes) cannot be w
 """
 from __future__ import annotations
 
-import json
 import os
-import tempfile
 import uuid
 from datetime import datetime, timezone
 from pathlib import Path
@@ -23,6 +21,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from dizco_envs.atomic_file import atomic_write_json
 from dizco_envs.human_data import HUMAN_POINTS_PER_SOUP, Game, expand_state, read_games, save_games
 from dizco_envs.overcooked.constants import DELTA_TO_DIRECTION
 from dizco_envs.overcooked.layouts import load_layout
@@ -92,18 +91,6 @@ def game_path(directory: str | os.PathLike, game_id: str) -> Path:
     return Path(directory) / f"{safe}.json.gz"
 
 
-def _write_json(path: Path, doc: dict) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(doc, f, indent=1)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-
-
 def save_game(game: Game, directory: str | os.PathLike, meta: dict[str, Any] | None = None) -> Path:
     """Write one game (``save_games``) and its ``.meta.json``; returns the game file's path."""
     path = game_path(directory, game.game_id)
@@ -111,7 +98,7 @@ def save_game(game: Game, directory: str | os.PathLike, meta: dict[str, Any] | N
     save_games([game], path)
     doc = {"format": META_FORMAT, "version": META_VERSION, "game_id": game.game_id, "layout": game.layout,
            "num_steps": game.num_steps, "soups": int(game.soups_delivered.sum()), **(meta or {})}
-    _write_json(path.with_name(path.name[: -len(".json.gz")] + ".meta.json"), doc)
+    atomic_write_json(path.with_name(path.name[: -len(".json.gz")] + ".meta.json"), doc)
     return path
 
 

@@ -40,7 +40,8 @@ from ..runtime import AgentRuntime
 # H_plan of the proposer alone unless overridden. Picked with the training partner bc_train only
 # (16 episodes per seat, the DAgger-fine-tuned proposers): counter circuit 82.5 at 2 -> 86.9 at 1,
 # multi-strategy 66.9 -> 81.9 (at 4: 43.1). Full DiZCo did not gain from it (multi-strategy, 8 per
-# seat: 70.0 at 2, 65.0 at 1, for twice the planning), so PlannerConfig.plan_steps stays 2.
+# seat: 70.0 at 2, 65.0 at 1, for twice the planning) while it scored on imagined frames; with
+# grounded scoring it does (PlannerConfig.plan_steps).
 PROPOSER_ONLY_PLAN_STEPS = 1
 
 

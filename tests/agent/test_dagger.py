@@ -73,6 +73,16 @@ def test_learner_schedule_alternates_and_replans_every_plan_steps():
         ProposerLearner(model, DaggerConfig(learner_min_steps=5, learner_max_steps=3))
 
 
+def test_learner_keeps_replanning_every_two_steps_whatever_the_planner_default():
+    """The shipped DAgger data were made re-planning every 2 steps; the data command must still do so."""
+    learner = ProposerLearner(CountingModel(), DaggerConfig(learner_min_steps=40, learner_max_steps=40))
+    assert learner.describe()["plan_steps"] == 2 != PlannerConfig().plan_steps
+    learner.begin(16, seed=0)
+    _, played = learner.step(np.zeros((16, 8, 5, 26), np.float32))
+    kept = np.flatnonzero(played & learner.learner_turn)     # learner rows whose turn goes on
+    assert kept.size and all(len(learner.queue[row]) == 1 for row in kept)   # 2 planned, 1 played
+
+
 def test_weighted_loss_counts_only_labelled_steps():
     edm, x0 = EDM(0.5), torch.randn(3, 32, 6)
     net = lambda x, c, cond: x * 0.3                           # per step: no step sees another

@@ -101,19 +101,23 @@ def test_zsc_table_paper_search_budget_row_is_opt_in():
     agent = player.make()
     assert (agent.planner_cfg.num_candidates, agent.planner_cfg.sims_per_candidate) == (10, 5)
     assert agent.planner_cfg.partner_mode == "infer" and agent.planner_cfg.seed == 3
+    assert not agent.planner_cfg.score_grounded and agent.planner_cfg.plan_steps == 2   # as measured
     agent.close()
     defaults = [m.name for m in zsc_table.METHODS if m.default]
     assert "dizco_i10_j5" not in defaults and "dizco_infer" in defaults
 
 
-def test_zsc_table_replan_every_step_row_is_opt_in():
+def test_zsc_table_default_replans_every_step_and_every_two_is_opt_in():
     from benchmarks import zsc_table
-    method = next(m for m in zsc_table.METHODS if m.name == "dizco_replan1")
+    method = next(m for m in zsc_table.METHODS if m.name == "dizco_replan2")
     assert not method.default and method.paper_key == "dizco"
     agent = method.factory("counter_circuit", 2).make()
-    from dizco_agent.config import PlannerConfig
-    assert agent.planner_cfg.plan_steps == 1 != PlannerConfig().plan_steps and agent.planner_cfg.score_grounded
+    assert agent.planner_cfg.plan_steps == 2 and agent.planner_cfg.score_grounded
     agent.close()
+    for name in ("dizco_infer", "dizco_uncond"):
+        default = next(m for m in zsc_table.METHODS if m.name == name).factory("counter_circuit", 2).make()
+        assert default.planner_cfg.plan_steps == 1
+        default.close()
 
 
 def test_zsc_table_frame_scoring_row_is_opt_in_and_the_default_scores_grounded():
@@ -126,4 +130,5 @@ def test_zsc_table_frame_scoring_row_is_opt_in_and_the_default_scores_grounded()
     agent = method.factory("multi_strategy", 5).make()
     assert not agent.planner_cfg.score_grounded and agent.planner_cfg.partner_mode == "infer"
     assert (agent.planner_cfg.num_candidates, agent.planner_cfg.sims_per_candidate) == (5, 2)
+    assert agent.planner_cfg.plan_steps == 2                  # as measured, whatever the default
     agent.close()
