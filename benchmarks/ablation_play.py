@@ -35,6 +35,7 @@ class SearchRule:
     warm_start: bool
     grounded: bool = False
     grounded_steps: int | None = None
+    frame_tiebreak: bool = False
 
 
 SEARCH_RULES = {"paper": SearchRule(Aggregate.MAX, False),      # Algorithm 1: the best of I x J
@@ -45,7 +46,9 @@ SEARCH_RULES = {"paper": SearchRule(Aggregate.MAX, False),      # Algorithm 1: t
                 "grounded_mean_warm": SearchRule(Aggregate.MEAN, True, True),
                 # the first 8 / 16 steps on their real successors, the rest on the imagined frames
                 "grounded_8": SearchRule(Aggregate.MAX, False, True, 8),
-                "grounded_16": SearchRule(Aggregate.MAX, False, True, 16)}
+                "grounded_16": SearchRule(Aggregate.MAX, False, True, 16),
+                # all grounded; ties on the real successors broken by the imagined frames' return
+                "grounded_tiebreak": SearchRule(Aggregate.MAX, False, True, None, True)}
 PROPOSER_ALONE = "proposer alone"
 
 
@@ -279,7 +282,7 @@ def run_search_rule(args: argparse.Namespace, models: Models) -> dict:
             row = f"{wm} / {name}"
             rows.append(row)
             cfg = replace(base, aggregate=rule.aggregate, warm_start=rule.warm_start, score_grounded=rule.grounded,
-                          grounded_steps=rule.grounded_steps)
+                          grounded_steps=rule.grounded_steps, frame_tiebreak=rule.frame_tiebreak)
             jobs += [({"variant": row, "world_model": wm, "rule": name},
                       Variant(cfg, hypotheses=hyps, world_model=wm, engine_partner=p if wm == "engine" else None), p)
                      for p in args.partners]

@@ -177,6 +177,10 @@ class PlannerConfig:
     # but the imagined tail is worse: with bc_train, n = 16, counter circuit 86.2 at k = 8, 81.2 at
     # 16, 85.0 at None; multi-strategy 76.2, 68.8, 83.8 (search-rule ablation).
     grounded_steps: int | None = None
+    # With score_grounded: between trajectories tied on their real successors' return (every
+    # candidate scores 0 in most plans: the tie went to candidate 0, an arbitrary proposer
+    # sample), prefer the one whose imagined frames score higher. Off until measured.
+    frame_tiebreak: bool = False
     sampler: SamplerConfig = field(default_factory=SamplerConfig)
     device: str = "auto"               # "auto" picks CUDA when present
     seed: int = 0

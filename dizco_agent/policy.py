@@ -231,7 +231,8 @@ class DizcoPolicy(PolicyBase):
                         cfg.num_candidates, cfg.sims_per_candidate, steps,
                         cfg.reward_to_go, self._partner_condition(), seed=cfg.seed * 100_003 + self._plans,
                         aggregate=cfg.aggregate, warm=self._warm_plan(t) if cfg.warm_start else None,
-                        score_grounded=cfg.score_grounded, grounded_steps=cfg.grounded_steps)
+                        score_grounded=cfg.score_grounded, grounded_steps=cfg.grounded_steps,
+                        frame_tiebreak=cfg.frame_tiebreak)
         self.last_search = result
         self._chosen = (t, result.plan)
         return result.actions

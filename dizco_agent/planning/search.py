@@ -85,28 +85,39 @@ class SearchResult:
     plans: np.ndarray        # (I, H) all candidates (I + 1 with a warm plan, which is row 0)
 
 
-def choose(returns: np.ndarray, aggregate: Aggregate = Aggregate.MAX) -> tuple[int, int]:
+def choose(returns: np.ndarray, aggregate: Aggregate = Aggregate.MAX,
+           tiebreak: np.ndarray | None = None) -> tuple[int, int]:
     """The chosen (candidate, simulation) of ``returns`` (I, J).
 
     ``MAX``: argmax over all I x J, ties broken by the plan's mean return, then by index.
     ``MEAN``: argmax over I of the mean over J, ties broken by the plan's best return, then by
-    index; j is the candidate's best simulation (the one grounded)."""
-    best, means = returns.max(axis=1), returns.mean(axis=1)
-    first, second = (best, means) if Aggregate(aggregate) is Aggregate.MAX else (means, best)
-    i = min(range(len(returns)), key=lambda k: (-first[k], -second[k], k))
-    return i, int(np.argmax(returns[i]))
+    index; j is the candidate's best simulation (the one grounded). ``tiebreak`` (I, J): a second
+    score ranked the same way, consulted only between trajectories tied on ``returns`` (before
+    the index)."""
+    def keys(r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        best, means = r.max(axis=1), r.mean(axis=1)
+        return (best, means) if Aggregate(aggregate) is Aggregate.MAX else (means, best)
+
+    first, second = keys(returns)
+    third, fourth = keys(tiebreak) if tiebreak is not None else (np.zeros(len(returns)),) * 2
+    i = min(range(len(returns)), key=lambda k: (-first[k], -second[k], -third[k], -fourth[k], k))
+    if tiebreak is None:
+        return i, int(np.argmax(returns[i]))
+    return i, min(range(returns.shape[1]), key=lambda j: (-returns[i, j], -tiebreak[i, j], j))
 
 
 def search(state: EngineState, ego_seat: int, history: np.ndarray, proposer: Proposer, imaginer: Imaginer,
            reward: PlaneReward, inverse: InverseDynamics, num_candidates: int, sims_per_candidate: int,
            plan_steps: int, reward_to_go: float, partner: PartnerCondition, seed: int = 0,
            aggregate: Aggregate = Aggregate.MAX, warm: np.ndarray | None = None,
-           score_grounded: bool = False, grounded_steps: int | None = None) -> SearchResult:
+           score_grounded: bool = False, grounded_steps: int | None = None,
+           frame_tiebreak: bool = False) -> SearchResult:
     """Algorithm 1 from the real ``state`` (one kitchen) with the ego in seat ``ego_seat``;
     ``warm`` (H,): an extra candidate placed first (see the module docstring); ``score_grounded``:
     score each trajectory on its real successors (``InverseDynamics.ground_batch``), not on the
     imagined frames; ``grounded_steps``: only the first k steps (None: all H), the rest of the
-    trajectory scored on its imagined frames."""
+    trajectory scored on its imagined frames; ``frame_tiebreak`` (with ``score_grounded``): rank
+    trajectories tied on their grounded return by the return of their imagined frames."""
     plans = np.asarray(proposer.propose(history, reward_to_go, num_candidates, seed), np.int64)
     if plans.ndim != 2 or plans.shape[0] != num_candidates:
         raise ValueError(f"proposer returned plans of shape {plans.shape}, expected ({num_candidates}, H)")
@@ -133,7 +144,8 @@ def search(state: EngineState, ego_seat: int, history: np.ndarray, proposer: Pro
         returns = returns.reshape(i_n, j_n)
     else:
         returns = reward.trajectory_return(s0, flat).reshape(i_n, j_n)
-    i, j = choose(returns, aggregate)
+    tiebreak = reward.trajectory_return(s0, flat).reshape(i_n, j_n) if score_grounded and frame_tiebreak else None
+    i, j = choose(returns, aggregate, tiebreak)
     # Only the executed prefix is grounded: the rest of the plan is never played.
     grounded = inverse.ground_plan(state, futures[i, j, :plan_steps], ego_seat, plan=plans[i])
     return SearchResult(actions=grounded.ego_actions.copy(), plan=plans[i], grounded=grounded.ego_actions,

@@ -109,6 +109,48 @@ def test_grounded_scores_credit_only_the_plan_that_really_delivers():
     assert grounded.returns[:, 0].tolist() == [0.0, 20.0] and grounded.best[0] == 1
 
 
+class ShownPlansImaginer:
+    """A world model that imagines the real future of ``shown[i]`` for candidate i, whatever its plan."""
+
+    def __init__(self, engine: EngineImaginer, shown):
+        self.engine, self.shown = engine, np.asarray(shown)
+
+    def imagine(self, state, plans, partner, sims, seed):
+        return self.engine.imagine(state, self.shown[: len(plans)], partner, sims, seed)
+
+
+def test_frame_tiebreak_ranks_grounded_ties_by_their_imagined_frames():
+    layout = load_layout("counter_circuit")
+    state = _soup_at_window_state()
+    stay = [Action.STAY] * 8
+    deliver = [Action.SOUTH, Action.EAST, Action.INTERACT] + [Action.STAY] * 5
+    # Both candidates stay (neither really delivers); candidate 1's imagined future shows a delivery.
+    imaginer = ShownPlansImaginer(EngineImaginer(layout, Stay()), [stay, deliver])
+    history = encode_lossless(layout, state, 400)[:, 0]
+    kw = dict(num_candidates=2, sims_per_candidate=2, plan_steps=4, reward_to_go=150.0,
+              partner=PartnerCondition.unconditional(), score_grounded=True)
+    args = (state, 0, history, FixedPlans([stay, stay]), imaginer, PlaneReward(layout), InverseDynamics(layout))
+    plain = search(*args, **kw)
+    assert plain.returns.max() == 0 and plain.best == (0, 0)                 # the tie goes to candidate 0
+    broken = search(*args, **kw, frame_tiebreak=True)
+    np.testing.assert_array_equal(broken.returns, plain.returns)             # still scored grounded
+    assert broken.best == (1, 0)
+    # a grounded difference still wins over the frames: candidate 1 now really delivers
+    real = search(state, 0, history, FixedPlans([stay, deliver]), ShownPlansImaginer(
+        EngineImaginer(layout, Stay()), [deliver, stay]), PlaneReward(layout), InverseDynamics(layout), **kw,
+        frame_tiebreak=True)
+    assert real.returns[:, 0].tolist() == [0.0, 20.0] and real.best == (1, 0)
+
+
+def test_choose_consults_the_tiebreak_only_between_ties():
+    returns = np.array([[0, 0], [0, 0], [5, 0]])
+    frames = np.array([[1, 9], [3, 3], [0, 0]])
+    assert choose(returns, tiebreak=frames) == (2, 0)                        # a real difference wins
+    assert choose(returns[:2], tiebreak=frames[:2]) == (0, 1)                # best frame score, its sim
+    assert choose(returns[:2], "mean", tiebreak=frames[:2]) == (0, 1)        # means 5 vs 3
+    assert choose(returns[:2]) == (0, 0)
+
+
 def test_grounding_a_prefix_scores_the_rest_of_the_trajectory_on_its_imagined_frames():
     layout = load_layout("counter_circuit")
     state = _soup_at_window_state()

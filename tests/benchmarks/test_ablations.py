@@ -94,7 +94,7 @@ def test_search_rule(tmp_path, capsys):
     doc, printed = _run("search_rule", PLAY + ["--partners", "scripted_onion_first", "--partner-mode",
                                               "unconditional"], tmp_path, capsys)
     rules = ["paper", "mean", "mean_warm", "grounded", "grounded_mean", "grounded_mean_warm", "grounded_8",
-             "grounded_16"]
+             "grounded_16", "grounded_tiebreak"]
     assert doc["variants"] == [f"{wm} / {r}" for wm in ("learned", "engine") for r in rules] + ["proposer alone"]
     assert [c["variant"] for c in doc["cells"]] == doc["variants"]
     _check_cells(doc["cells"], 2)
@@ -119,6 +119,8 @@ def test_search_rule_variants_are_what_they_say():
     from benchmarks.ablation_play import SEARCH_RULES
     assert SEARCH_RULES["grounded"].grounded and not SEARCH_RULES["paper"].grounded
     assert SEARCH_RULES["grounded_8"].grounded and SEARCH_RULES["grounded_8"].grounded_steps == 8
+    tiebreak = SEARCH_RULES["grounded_tiebreak"]
+    assert tiebreak.grounded and tiebreak.frame_tiebreak and tiebreak.grounded_steps is None
     # bc_train reads featurized observations: the engine encodes the imagined states for it
     from dizco_agent.planning.search import PartnerCondition
     from dizco_envs import overcooked_v0
