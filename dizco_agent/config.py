@@ -179,7 +179,9 @@ class PlannerConfig:
     grounded_steps: int | None = None
     # With score_grounded: between trajectories tied on their real successors' return (every
     # candidate scores 0 in most plans: the tie went to candidate 0, an arbitrary proposer
-    # sample), prefer the one whose imagined frames score higher. Off until measured.
+    # sample), prefer the one whose imagined frames score higher. With bc_train, n = 16, a plan
+    # every step (search-rule ablation, rule grounded_tiebreak): counter circuit 86.2 vs 91.2
+    # without, multi-strategy 90.0 vs 90.0; so off.
     frame_tiebreak: bool = False
     sampler: SamplerConfig = field(default_factory=SamplerConfig)
     device: str = "auto"               # "auto" picks CUDA when present
