@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{r['scene']:14s} {r['left_lane']:9.2f} {r['braked']:7.2f} {r['speed_3s']:9.1f}")
     if a.json:
         atomic_write_json(Path(a.json), {"world_model": meta.get("command"), "samples": a.samples, "seed": a.seed,
-                                   "rows": rows})
+                                         "rows": rows})
     return 0
 
 

@@ -9,7 +9,7 @@ EACH seat (the method as player_0, then as player_1; reported together, and per 
 JSON), beside the paper's figure. A method whose checkpoints are not shipped on a layout is
 listed as "not shipped" - never filled in. Seeds are fixed and printed. The default of 5
 episodes per seat keeps the main job near 45 minutes on 2 cores: a DiZCo agent re-plans every step
-(a 400-step episode takes about 80 s on one core); ``--episodes 10`` gives the 20 episodes per
+(a 400-step episode takes 45-80 s on one core); ``--episodes 10`` gives the 20 episodes per
 cell of the issue's target in about twice the time. ``--merge`` fills a JSON table
 one method and layout at a time (same episodes and seed; cells of other runs are kept).
 

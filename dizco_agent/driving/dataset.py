@@ -148,7 +148,8 @@ def collect(out_dir: str | Path, cfg: ExpertDataConfig = ExpertDataConfig(), pro
         old.setdefault("keep_lane_frac", 0.0)
         if old != want:
             raise ValueError(f"{out} holds expert data made with {old}, not {want}; use another folder")
-    atomic_write_json(manifest, {"config": asdict(cfg), "format": "one npz per episode (see dizco_agent.driving.dataset)"})
+    atomic_write_json(manifest, {"config": asdict(cfg),
+                                 "format": "one npz per episode (see dizco_agent.driving.dataset)"})
     todo = [k for k in range(cfg.episodes) if not _episode_path(out, k).exists()]
     from tqdm import tqdm
     bar = tqdm(total=cfg.episodes, initial=cfg.episodes - len(todo), desc="expert episodes", disable=not progress)
