@@ -98,11 +98,9 @@ def choose(returns: np.ndarray, aggregate: Aggregate = Aggregate.MAX,
         best, means = r.max(axis=1), r.mean(axis=1)
         return (best, means) if Aggregate(aggregate) is Aggregate.MAX else (means, best)
 
-    first, second = keys(returns)
-    third, fourth = keys(tiebreak) if tiebreak is not None else (np.zeros(len(returns)),) * 2
+    tiebreak = np.zeros_like(returns) if tiebreak is None else tiebreak
+    (first, second), (third, fourth) = keys(returns), keys(tiebreak)
     i = min(range(len(returns)), key=lambda k: (-first[k], -second[k], -third[k], -fourth[k], k))
-    if tiebreak is None:
-        return i, int(np.argmax(returns[i]))
     return i, min(range(returns.shape[1]), key=lambda j: (-returns[i, j], -tiebreak[i, j], j))
 
 
