@@ -36,6 +36,8 @@ class SearchRule:
     grounded: bool = False
     grounded_steps: int | None = None
     frame_tiebreak: bool = False
+    discount: float = 1.0
+    pickup_shaping: bool = False
 
 
 SEARCH_RULES = {"paper": SearchRule(Aggregate.MAX, False),      # Algorithm 1: the best of I x J
@@ -48,7 +50,11 @@ SEARCH_RULES = {"paper": SearchRule(Aggregate.MAX, False),      # Algorithm 1: t
                 "grounded_8": SearchRule(Aggregate.MAX, False, True, 8),
                 "grounded_16": SearchRule(Aggregate.MAX, False, True, 16),
                 # all grounded; ties on the real successors broken by the imagined frames' return
-                "grounded_tiebreak": SearchRule(Aggregate.MAX, False, True, None, True)}
+                "grounded_tiebreak": SearchRule(Aggregate.MAX, False, True, None, True),
+                # all grounded; step k's reward weighted by 0.9 ** k
+                "grounded_discount": SearchRule(Aggregate.MAX, False, True, discount=0.9),
+                # all grounded; R also pays dish and ingredient pick-ups
+                "grounded_pickups": SearchRule(Aggregate.MAX, False, True, pickup_shaping=True)}
 PROPOSER_ALONE = "proposer alone"
 
 
@@ -282,7 +288,8 @@ def run_search_rule(args: argparse.Namespace, models: Models) -> dict:
             row = f"{wm} / {name}"
             rows.append(row)
             cfg = replace(base, aggregate=rule.aggregate, warm_start=rule.warm_start, score_grounded=rule.grounded,
-                          grounded_steps=rule.grounded_steps, frame_tiebreak=rule.frame_tiebreak)
+                          grounded_steps=rule.grounded_steps, frame_tiebreak=rule.frame_tiebreak,
+                          discount=rule.discount, pickup_shaping=rule.pickup_shaping)
             jobs += [({"variant": row, "world_model": wm, "rule": name},
                       Variant(cfg, hypotheses=hyps, world_model=wm, engine_partner=p if wm == "engine" else None), p)
                      for p in args.partners]

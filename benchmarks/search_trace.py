@@ -21,7 +21,7 @@ from baselines import registry
 from baselines.evaluate import play_pair
 from baselines.registry import HELD_OUT
 from dizco_agent import DizcoPolicy
-from dizco_agent.planning.reward import PlaneReward
+from dizco_agent.planning.reward import PlaneReward, discounted_sum
 from dizco_envs.atomic_file import atomic_write_json
 
 
@@ -31,10 +31,10 @@ class RecordingReward:
     def __init__(self, inner: PlaneReward):
         self.inner, self.calls = inner, []
 
-    def trajectory_return(self, s0, futures) -> np.ndarray:
+    def trajectory_return(self, s0, futures, discount: float = 1.0) -> np.ndarray:
         steps = self.inner.step_rewards(s0, futures)
         self.calls.append(steps)
-        return steps.sum(axis=1)
+        return discounted_sum(steps, discount)
 
 
 class _Watched:

@@ -183,11 +183,22 @@ class PlannerConfig:
     # every step (search-rule ablation, rule grounded_tiebreak): counter circuit 86.2 vs 91.2
     # without, multi-strategy 90.0 vs 90.0; so off.
     frame_tiebreak: bool = False
+    # Step k of an imagined (or grounded) trajectory counts discount ** k in its return (1: the
+    # paper's plain sum). Re-planning every step, only the first steps of a plan are ever played
+    # and the grounded trajectories earn nearly all their reward in their first 8 steps (search
+    # trace), so a discount prefers the plan that makes the same progress sooner.
+    discount: float = 1.0
+    # Add the dish and ingredient pick-up terms to R's shaping (planning/reward.py; dish 3, the
+    # reference's dish reward, ingredient 1): most searches tie at 0, with no potting or soup
+    # pick-up within reach of any candidate; a pick-up is the step before those.
+    pickup_shaping: bool = False
     sampler: SamplerConfig = field(default_factory=SamplerConfig)
     device: str = "auto"               # "auto" picks CUDA when present
     seed: int = 0
 
     def __post_init__(self):
+        if not 0.0 < self.discount <= 1.0:
+            raise ValueError(f"discount must be in (0, 1], got {self.discount}")
         if self.grounded_steps is not None and self.grounded_steps < 1:
             raise ValueError(f"grounded_steps must be None or >= 1, got {self.grounded_steps}")
         try:

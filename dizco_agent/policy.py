@@ -38,7 +38,7 @@ from dizco_envs.overcooked_v0 import AGENTS
 from .config import PlannerConfig, RuntimeConfig, planner_and_runtime
 from .dataset import dynamic_planes
 from .planning.inverse_dynamics import InverseDynamics
-from .planning.reward import PlaneReward, RewardConfig
+from .planning.reward import PlaneReward, planner_reward
 from .planning.search import PartnerCondition, search
 from .runtime import AgentRuntime
 
@@ -118,7 +118,7 @@ class DizcoPolicy(PolicyBase):
         self.planner_cfg, self.runtime_cfg = planner, runtime
         self.proposer = LearnedProposer(proposer, planner) if proposer is not None else None
         self.imaginer = LearnedImaginer(world_model, planner) if world_model is not None else None
-        self.reward = PlaneReward(self.layout, RewardConfig(shaping_weight=planner.reward_shaping))
+        self.reward = PlaneReward(self.layout, planner_reward(planner))
         self.inverse = InverseDynamics(self.layout, horizon, margin=planner.grounding_margin)
         self.partner_inference = partner_inference
         self.oracle_partner = oracle_partner
@@ -232,7 +232,7 @@ class DizcoPolicy(PolicyBase):
                         cfg.reward_to_go, self._partner_condition(), seed=cfg.seed * 100_003 + self._plans,
                         aggregate=cfg.aggregate, warm=self._warm_plan(t) if cfg.warm_start else None,
                         score_grounded=cfg.score_grounded, grounded_steps=cfg.grounded_steps,
-                        frame_tiebreak=cfg.frame_tiebreak)
+                        frame_tiebreak=cfg.frame_tiebreak, discount=cfg.discount)
         self.last_search = result
         self._chosen = (t, result.plan)
         return result.actions

@@ -24,6 +24,17 @@ read per pot cell from the count planes. It is approximate by design (a soup pic
 ingredient potted into the same pot in one step count as nothing) and is meant to break ties
 between plans that deliver nothing within the horizon - with the shipped world model that is
 nearly every plan, so the planner turns it on (``PlannerConfig.reward_shaping``, 1 by default).
+Two pick-up terms join it when their weights are non-zero (``PlannerConfig.pickup_shaping``,
+off by default), both read at each chef's cell, counted when the hands go from empty to holding:
+
+- ``dish_pickup`` per dish picked up while more pots hold a soup (cooking or done) than chefs
+  hold dishes - the reference shaping's condition for its dish reward;
+- ``ingredient_pickup`` per onion or tomato picked up while the idle pots have more free slots
+  than the chefs hold ingredients (no reference term: the commonest useful step, and the one
+  the potting reward pays only several steps later).
+
+``trajectory_return(..., discount)`` weights step k's reward by ``discount ** k``
+(``PlannerConfig.discount``, 1 by default: the plain sum).
 
 Shapes: frames are dynamic planes (..., 20, W, H) in DYNAMIC_CHANNELS order (what the world
 model generates); ``trajectory_return`` takes s0 as (B, W, H, 26) full or (B, 20, W, H) dynamic
@@ -35,7 +46,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dizco_envs.overcooked.constants import MAX_INGREDIENTS, PLACEMENT_IN_POT_REW, SOUP_PICKUP_REWARD, Terrain
+from dizco_envs.overcooked.constants import (DISH_PICKUP_REWARD, MAX_INGREDIENTS, PLACEMENT_IN_POT_REW,
+                                             SOUP_PICKUP_REWARD, Terrain)
 from dizco_envs.overcooked.layouts import Layout, load_layout
 from dizco_envs.overcooked.lossless import CHANNELS, NUM_CHANNELS
 
@@ -49,7 +61,11 @@ _IDLE = (_D["onions_in_pot"], _D["tomatoes_in_pot"])
 _SOUP = (_D["onions_in_soup"], _D["tomatoes_in_soup"])
 _DONE = _D["soup_done"]
 _HELD_BINARY = (_D["soup_done"], _D["dishes"], _D["onions"], _D["tomatoes"])
+_DISH = _D["dishes"]
+_INGREDIENT = (_D["onions"], _D["tomatoes"])
 THRESHOLD = 0.5
+# The ingredient pick-up term's weight when on: a third of the potting reward it leads to.
+INGREDIENT_PICKUP = 1.0
 
 
 @dataclass(frozen=True)
@@ -57,6 +73,8 @@ class RewardConfig:
     shaping_weight: float = 0.0           # 0: R is exactly the team (delivery) reward
     potting: float = float(PLACEMENT_IN_POT_REW)
     soup_pickup: float = float(SOUP_PICKUP_REWARD)
+    dish_pickup: float = 0.0              # the reference's DISH_PICKUP_REWARD (3) when on
+    ingredient_pickup: float = 0.0
 
 
 def _numpy(x) -> np.ndarray:
@@ -121,7 +139,32 @@ class PlaneReward:
 
         potted = np.maximum(in_pot(s2) - in_pot(s), 0).sum(axis=1)
         picked = ((s[:, _DONE][:, pots] > THRESHOLD) & (in_pot(s2) == 0)).sum(axis=1)
-        return (self.cfg.potting * potted + self.cfg.soup_pickup * picked).astype(np.float32).reshape(lead)
+        out = self.cfg.potting * potted + self.cfg.soup_pickup * picked
+        if self.cfg.dish_pickup or self.cfg.ingredient_pickup:
+            out = out + self._pickups(s, s2)
+        return out.astype(np.float32).reshape(lead)
+
+    def _pickups(self, s: np.ndarray, s2: np.ndarray) -> np.ndarray:
+        """(B,) weighted dish and ingredient pick-ups between flat frames ``s`` -> ``s2`` (module doc)."""
+        m, pots = np.arange(s.shape[0]), self._pots
+        soups = soups_in_pot(s, pots).sum(axis=1)
+        idle = sum(_count(s[:, c][:, pots]) for c in _IDLE)
+        free = np.where(soups_in_pot(s, pots), 0, MAX_INGREDIENTS - idle).sum(axis=1)
+        pos = [s[:, _LOC[k]].argmax(axis=1) for k in range(2)]
+        holds = [[s[m, c, pos[k]] > THRESHOLD for c in (_DISH,) + _INGREDIENT] for k in range(2)]
+        dishes_held = sum(h[0] for h in holds)
+        ingredients_held = sum(h[1] | h[2] for h in holds)
+        out = np.zeros(s.shape[0], np.float32)
+        for k in range(2):
+            p, p2 = pos[k], s2[:, _LOC[k]].argmax(axis=1)
+            empty = ~(s[m[:, None], np.array(_HELD_BINARY), p[:, None]] > THRESHOLD).any(axis=1) & \
+                (sum(_count(s[m, c, p]) for c in _IDLE + _SOUP) == 0)
+            got_dish = empty & (p2 == p) & (s2[m, _DISH, p2] > THRESHOLD)
+            got_ingredient = empty & (p2 == p) & ((s2[m, _INGREDIENT[0], p2] > THRESHOLD)
+                                                  | (s2[m, _INGREDIENT[1], p2] > THRESHOLD))
+            out += self.cfg.dish_pickup * (got_dish & (soups > dishes_held))
+            out += self.cfg.ingredient_pickup * (got_ingredient & (free > ingredients_held))
+        return out
 
     def __call__(self, prev, nxt) -> np.ndarray:
         """(...,) R(prev, nxt): team delivery reward, plus the weighted shaping when enabled."""
@@ -143,6 +186,28 @@ class PlaneReward:
         frames = np.concatenate([s0[:, None], fut], axis=1)
         return self(frames[:, :-1], frames[:, 1:])
 
-    def trajectory_return(self, s0, futures) -> np.ndarray:
-        """(B,) the sum of ``step_rewards``: the imagined return the search ranks by."""
-        return self.step_rewards(s0, futures).sum(axis=1)
+    def trajectory_return(self, s0, futures, discount: float = 1.0) -> np.ndarray:
+        """(B,) the sum of ``step_rewards``, step k weighted by ``discount ** k``: what the search ranks by."""
+        return discounted_sum(self.step_rewards(s0, futures), discount)
+
+
+def planner_reward(planner) -> RewardConfig:
+    """The R a ``PlannerConfig`` asks for (its ``reward_shaping`` weight and ``pickup_shaping``)."""
+    on = bool(planner.pickup_shaping)
+    return RewardConfig(shaping_weight=planner.reward_shaping, dish_pickup=float(DISH_PICKUP_REWARD) if on else 0.0,
+                        ingredient_pickup=INGREDIENT_PICKUP if on else 0.0)
+
+
+def discounted_sum(step_rewards: np.ndarray, discount: float = 1.0) -> np.ndarray:
+    """(B,) sum over k of ``discount ** k * step_rewards[:, k]`` for (B, H) rewards."""
+    if not 0.0 < discount <= 1.0:
+        raise ValueError(f"discount must be in (0, 1], got {discount}")
+    if discount == 1.0:
+        return step_rewards.sum(axis=1)
+    weights = discount ** np.arange(step_rewards.shape[1], dtype=np.float64)
+    return (step_rewards * weights).sum(axis=1).astype(np.float32)
+
+
+def soups_in_pot(s: np.ndarray, pots: np.ndarray) -> np.ndarray:
+    """(B, P) whether each pot of flat dynamic frames ``s`` (B, 20, N) holds a soup (cooking or done)."""
+    return sum(_count(s[:, c][:, pots]) for c in _SOUP) > 0

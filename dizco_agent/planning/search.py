@@ -109,13 +109,14 @@ def search(state: EngineState, ego_seat: int, history: np.ndarray, proposer: Pro
            plan_steps: int, reward_to_go: float, partner: PartnerCondition, seed: int = 0,
            aggregate: Aggregate = Aggregate.MAX, warm: np.ndarray | None = None,
            score_grounded: bool = False, grounded_steps: int | None = None,
-           frame_tiebreak: bool = False) -> SearchResult:
+           frame_tiebreak: bool = False, discount: float = 1.0) -> SearchResult:
     """Algorithm 1 from the real ``state`` (one kitchen) with the ego in seat ``ego_seat``;
     ``warm`` (H,): an extra candidate placed first (see the module docstring); ``score_grounded``:
     score each trajectory on its real successors (``InverseDynamics.ground_batch``), not on the
     imagined frames; ``grounded_steps``: only the first k steps (None: all H), the rest of the
     trajectory scored on its imagined frames; ``frame_tiebreak`` (with ``score_grounded``): rank
-    trajectories tied on their grounded return by the return of their imagined frames."""
+    trajectories tied on their grounded return by the return of their imagined frames;
+    ``discount``: step k's reward counts ``discount ** k`` (1: Algorithm 1's plain sum)."""
     plans = np.asarray(proposer.propose(history, reward_to_go, num_candidates, seed), np.int64)
     if plans.ndim != 2 or plans.shape[0] != num_candidates:
         raise ValueError(f"proposer returned plans of shape {plans.shape}, expected ({num_candidates}, H)")
@@ -134,15 +135,16 @@ def search(state: EngineState, ego_seat: int, history: np.ndarray, proposer: Pro
     if score_grounded:
         k = plans.shape[1] if grounded_steps is None else min(int(grounded_steps), plans.shape[1])
         real = inverse.ground_batch(state, flat[:, :k], ego_seat, np.repeat(plans, j_n, axis=0))
-        returns = reward.trajectory_return(s0, real)
+        returns = reward.trajectory_return(s0, real, discount)
         if k < plans.shape[1]:
             # The tail's transitions are the imagined ones (frame k-1 -> k on), not grounded frame
             # k-1 -> imagined frame k, which would credit whatever the two disagree about.
-            returns = returns + reward.trajectory_return(flat[:, k - 1], flat[:, k:])
+            returns = returns + discount ** k * reward.trajectory_return(flat[:, k - 1], flat[:, k:], discount)
         returns = returns.reshape(i_n, j_n)
     else:
-        returns = reward.trajectory_return(s0, flat).reshape(i_n, j_n)
-    tiebreak = reward.trajectory_return(s0, flat).reshape(i_n, j_n) if score_grounded and frame_tiebreak else None
+        returns = reward.trajectory_return(s0, flat, discount).reshape(i_n, j_n)
+    tiebreak = reward.trajectory_return(s0, flat, discount).reshape(i_n, j_n) \
+        if score_grounded and frame_tiebreak else None
     i, j = choose(returns, aggregate, tiebreak)
     # Only the executed prefix is grounded: the rest of the plan is never played.
     grounded = inverse.ground_plan(state, futures[i, j, :plan_steps], ego_seat, plan=plans[i])

@@ -11,7 +11,7 @@ from dizco_agent.planning.inverse_dynamics import InverseDynamics
 from dizco_agent.planning.partner_inference import InferenceConfig, PartnerInference
 from dizco_agent.planning.reward import PlaneReward, RewardConfig
 from dizco_envs.overcooked import Action, EngineState, load_layout, step
-from dizco_envs.overcooked.constants import EVENT_INDEX
+from dizco_envs.overcooked.constants import EVENT_INDEX, Obj
 from dizco_envs.overcooked.lossless import encode_lossless
 from dizco_envs.overcooked.observations import encode
 from dizco_envs.overcooked.vector import OvercookedVectorEnv
@@ -196,3 +196,35 @@ def test_a_tie_goes_to_the_plans_own_action_when_given():
     assert InverseDynamics._pick_ego(dist, margin=None) == int(Action.STAY)            # no prior: argmin
     with pytest.raises(ValueError, match="margin"):
         InverseDynamics("counter_circuit", margin=-1)
+
+
+def test_pickup_shaping_pays_only_real_pickups_and_only_when_useful(rollouts):
+    lay, states, _, results = rollouts
+    frames = np.stack([dynamic_planes(encode_lossless(lay, s, 400)[:, 0]) for s in states])
+    ev = np.stack([r.events for r in results]).sum(axis=2)                       # (T, B, E) over players
+    held = np.stack([s.held for s in states])                                    # (T+1, B, 2)
+    got = (held[:-1] == Obj.NONE)                                                # (the engine logs no event
+    dish_ev = (got & (held[1:] == Obj.DISH)).sum(-1)                             # for a tomato from its
+    ingredient_ev = (got & np.isin(held[1:], (Obj.ONION, Obj.TOMATO))).sum(-1)   # dispenser, as the reference)
+    base = PlaneReward(lay, RewardConfig(shaping_weight=1.0)).shaping(frames[:-1], frames[1:])
+    dish = PlaneReward(lay, RewardConfig(shaping_weight=1.0, dish_pickup=3.0)).shaping(frames[:-1], frames[1:]) - base
+    ingredient = PlaneReward(lay, RewardConfig(shaping_weight=1.0, ingredient_pickup=1.0)).shaping(
+        frames[:-1], frames[1:]) - base
+    assert dish.sum() > 0 and ingredient.sum() > 0
+    assert (dish <= 3 * dish_ev).all() and (ingredient <= ingredient_ev).all()   # never without a pickup
+    assert (dish < 3 * dish_ev).any(), "a dish picked up with no soup in any pot is not paid"
+    # the reference's 'useful dish pickup' (no dish on a counter, fewer dishes held than non-empty
+    # pots) and ours (fewer dishes held than pots holding a soup) agree on most pickups
+    useful = ev[..., EVENT_INDEX["useful_dish_pickup"]]
+    both = ((dish > 0) == (useful > 0))[dish_ev > 0]
+    assert both.mean() > 0.5
+
+
+def test_discounted_sum_weights_step_k_by_the_discount_to_the_k():
+    from dizco_agent.planning.reward import discounted_sum
+    r = np.array([[1.0, 2.0, 4.0], [0.0, 0.0, 8.0]], np.float32)
+    np.testing.assert_allclose(discounted_sum(r), [7.0, 8.0])
+    np.testing.assert_allclose(discounted_sum(r, 0.5), [3.0, 2.0])
+    for bad in (0.0, 1.5):
+        with pytest.raises(ValueError, match="discount"):
+            discounted_sum(r, bad)

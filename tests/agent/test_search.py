@@ -197,3 +197,24 @@ def test_a_warm_plan_is_candidate_zero_and_wins_ties():
     np.testing.assert_array_equal(tie.actions, wander[:2])
     with pytest.raises(ValueError, match="warm plan of shape"):
         search(*args, proposer=FixedPlans([stay, wander]), warm=np.array(deliver[:4]), **kw)
+
+
+def test_a_discount_prefers_the_plan_that_delivers_sooner():
+    layout = load_layout("counter_circuit")
+    state = _soup_at_window_state()
+    late = [Action.STAY] * 3 + [Action.SOUTH, Action.EAST, Action.INTERACT] + [Action.STAY] * 2   # at step 6
+    soon = [Action.SOUTH, Action.EAST, Action.INTERACT] + [Action.STAY] * 5                       # at step 3
+    history = encode_lossless(layout, state, 400)[:, 0]
+    kw = dict(num_candidates=2, sims_per_candidate=1, plan_steps=4, reward_to_go=150.0,
+              partner=PartnerCondition.unconditional(), score_grounded=True)
+    args = (state, 0, history, FixedPlans([late, soon]), EngineImaginer(layout, Stay()), PlaneReward(layout),
+            InverseDynamics(layout))
+    plain = search(*args, **kw)
+    assert plain.returns[:, 0].tolist() == [20.0, 20.0] and plain.best == (0, 0)     # a tie: candidate 0
+    discounted = search(*args, **kw, discount=0.9)
+    # the delivery is the reward of transition k = 5 (late) and k = 2 (soon): 20 * 0.9 ** k
+    np.testing.assert_allclose(discounted.returns[:, 0], [20 * 0.9 ** 5, 20 * 0.9 ** 2], rtol=1e-6)
+    assert discounted.best == (1, 0)
+    # the imagined tail of a grounded prefix is discounted from where it starts
+    tail = search(*args, **kw, discount=0.9, grounded_steps=2)
+    np.testing.assert_allclose(tail.returns[:, 0], discounted.returns[:, 0], rtol=1e-6)
