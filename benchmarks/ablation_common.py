@@ -45,6 +45,7 @@ class Models:
     proposer: Any              # ActionProposer (eval mode) or None when not needed
     source: str                # "shipped" | "untrained-tiny"
     device: str
+    value: Any = None          # ValueModel when shipped (PlannerConfig.value_steps), else None
 
     def info(self) -> dict:
         count = (lambda m: None if m is None else int(sum(p.numel() for p in m.parameters())))
@@ -89,7 +90,10 @@ def load_models(layout: str, tiny: bool, device: str = "auto",
                              f"  python -m dizco_agent.train_models --layout {layout} --model {kind}\n"
                              f"(or run with --untrained-tiny for a smoke test of this command)")
         loaded[kind], _ = load_model(folder / kind, kind=kind, layout=layout, device=dev)
-    return Models(loaded["world_model"], loaded["proposer"], "shipped", dev)
+    value = None
+    if "world_model" in need and (folder / "value.json").exists():
+        value, _ = load_model(folder / "value", kind="value", layout=layout, device=dev)
+    return Models(loaded["world_model"], loaded["proposer"], "shipped", dev, value)
 
 
 def training_partners(layout: str) -> list[registry.PartnerEntry]:
@@ -139,7 +143,8 @@ def build_agent(models: Models, layout: str, variant: Variant, steps: int, seed:
         inference = PartnerInference(layout, partners=list(variant.hypotheses),
                                      cfg=InferenceConfig(horizon=steps, seed=seed))
     policy = DizcoPolicy(layout, models.world, models.proposer, planner, runtime, agent=agent, horizon=steps,
-                         partner_inference=inference, oracle_partner=variant.oracle_partner)
+                         partner_inference=inference, oracle_partner=variant.oracle_partner,
+                         value_model=models.value if planner.value_steps is not None else None)
     if variant.world_model == "engine":
         check_engine_partner(variant.engine_partner)
         copy = registry.load(variant.engine_partner, layout=layout, seed=seed + ENGINE_PARTNER_SEED)

@@ -38,6 +38,7 @@ class SearchRule:
     frame_tiebreak: bool = False
     discount: float = 1.0
     pickup_shaping: bool = False
+    value_steps: int | None = None
 
 
 SEARCH_RULES = {"paper": SearchRule(Aggregate.MAX, False),      # Algorithm 1: the best of I x J
@@ -54,7 +55,9 @@ SEARCH_RULES = {"paper": SearchRule(Aggregate.MAX, False),      # Algorithm 1: t
                 # all grounded; step k's reward weighted by 0.9 ** k
                 "grounded_discount": SearchRule(Aggregate.MAX, False, True, discount=0.9),
                 # all grounded; R also pays dish and ingredient pick-ups
-                "grounded_pickups": SearchRule(Aggregate.MAX, False, True, pickup_shaping=True)}
+                "grounded_pickups": SearchRule(Aggregate.MAX, False, True, pickup_shaping=True),
+                # the first 8 steps grounded, then the learned value V of the 8th real successor
+                "grounded_value": SearchRule(Aggregate.MAX, False, True, value_steps=8)}
 PROPOSER_ALONE = "proposer alone"
 
 
@@ -289,7 +292,8 @@ def run_search_rule(args: argparse.Namespace, models: Models) -> dict:
             rows.append(row)
             cfg = replace(base, aggregate=rule.aggregate, warm_start=rule.warm_start, score_grounded=rule.grounded,
                           grounded_steps=rule.grounded_steps, frame_tiebreak=rule.frame_tiebreak,
-                          discount=rule.discount, pickup_shaping=rule.pickup_shaping)
+                          discount=rule.discount, pickup_shaping=rule.pickup_shaping,
+                          value_steps=rule.value_steps)
             jobs += [({"variant": row, "world_model": wm, "rule": name},
                       Variant(cfg, hypotheses=hyps, world_model=wm, engine_partner=p if wm == "engine" else None), p)
                      for p in args.partners]

@@ -124,6 +124,10 @@ METHODS: tuple[Method, ...] = (
     # the planning; opt-in: --methods dizco_replan2.
     Method("dizco_replan2", "DiZCo with partner inference, re-planning every 2 steps", "dizco",
            _dizco("infer", plan_steps=2), default=False),
+    # The learned state value at the end of an 8-step grounded prefix (PlannerConfig.value_steps);
+    # opt-in: --methods dizco_value.
+    Method("dizco_value", "DiZCo with partner inference, 8 steps grounded and then the learned state value",
+           "dizco", _dizco("infer", value_steps=8), default=False),
     Method("proposer_only", "the action proposal model alone (no world model, no search)", "proposer_only",
            _proposer_only),
     Method("gamma_ha", "GAMMA-style: PPO vs partners sampled from the human-adapted VAE", "gamma_ha",

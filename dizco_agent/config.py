@@ -75,6 +75,23 @@ class WorldModelConfig:
 
 
 @dataclass(frozen=True)
+class ValueConfig:
+    """V(s): the shaped team return the data's players earned in the ``horizon`` steps after s."""
+
+    layout: str = "counter_circuit"
+    horizon: int = 32                  # steps of return after s (the data windows' H)
+    # R's shaping weight in the target (potting, soup pick-up; planning/reward.py), as the
+    # planner's default R, so V is in the units the search sums
+    shaping_weight: float = 1.0
+    hidden_channels: int = 64
+    blocks: int = 4
+    lr: float = 1e-3
+    batch_size: int = 128
+    train_steps: int = 4000
+    seed: int = 0
+
+
+@dataclass(frozen=True)
 class ProposerConfig:
     """A(a_{t..t+H-1} | s_{t-N..t}, reward-to-go): a denoiser over H-step ego action sequences."""
 
@@ -186,12 +203,19 @@ class PlannerConfig:
     # Step k of an imagined (or grounded) trajectory counts discount ** k in its return (1: the
     # paper's plain sum). Re-planning every step, only the first steps of a plan are ever played
     # and the grounded trajectories earn nearly all their reward in their first 8 steps (search
-    # trace), so a discount prefers the plan that makes the same progress sooner.
+    # trace), so a discount prefers the plan that makes the same progress sooner. With bc_train,
+    # n = 16, a plan every step (search-rule ablation, rule grounded_discount, 0.9): counter
+    # circuit 87.5 vs 91.2 without, multi-strategy 85.0 vs 90.0; so 1.
     discount: float = 1.0
     # Add the dish and ingredient pick-up terms to R's shaping (planning/reward.py; dish 3, the
     # reference's dish reward, ingredient 1): most searches tie at 0, with no potting or soup
     # pick-up within reach of any candidate; a pick-up is the step before those.
     pickup_shaping: bool = False
+    # With score_grounded: ground only the first k steps and add the learned state value V of the
+    # k-th real successor (dizco_agent/models/value.py, shipped as value.*) instead of scoring the
+    # rest; None: off. A plan's later steps are never played re-planning every step, and its
+    # grounded trajectory earns nearly all its reward in the first 8 steps (search trace).
+    value_steps: int | None = None
     sampler: SamplerConfig = field(default_factory=SamplerConfig)
     device: str = "auto"               # "auto" picks CUDA when present
     seed: int = 0
@@ -199,6 +223,11 @@ class PlannerConfig:
     def __post_init__(self):
         if not 0.0 < self.discount <= 1.0:
             raise ValueError(f"discount must be in (0, 1], got {self.discount}")
+        if self.value_steps is not None and (self.value_steps < 1 or not self.score_grounded
+                                             or self.grounded_steps is not None):
+            raise ValueError(f"value_steps must be None or >= 1, with score_grounded and no grounded_steps; "
+                             f"got value_steps={self.value_steps}, score_grounded={self.score_grounded}, "
+                             f"grounded_steps={self.grounded_steps}")
         if self.grounded_steps is not None and self.grounded_steps < 1:
             raise ValueError(f"grounded_steps must be None or >= 1, got {self.grounded_steps}")
         try:

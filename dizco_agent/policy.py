@@ -36,7 +36,7 @@ from dizco_envs.overcooked.observations import ObsType
 from dizco_envs.overcooked_v0 import AGENTS
 
 from .config import PlannerConfig, RuntimeConfig, planner_and_runtime
-from .dataset import dynamic_planes
+from .dataset import dynamic_planes, full_planes
 from .planning.inverse_dynamics import InverseDynamics
 from .planning.reward import PlaneReward, planner_reward
 from .planning.search import PartnerCondition, search
@@ -50,6 +50,17 @@ def pick_device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     return torch.device(name)
+
+
+class LearnedValue:
+    """The value model V as a search ``Value``: real dynamic frames (N, 20, W, H) -> (N,) values."""
+
+    def __init__(self, model, layout):
+        self.model, self.layout = model, layout
+
+    def __call__(self, frames: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return self.model(full_planes(self.layout, frames)).float().cpu().numpy()
 
 
 class LearnedProposer:
@@ -103,13 +114,15 @@ class DizcoPolicy(PolicyBase):
 
     def __init__(self, layout: str, world_model, proposer, planner: PlannerConfig = PlannerConfig(),
                  runtime: RuntimeConfig = RuntimeConfig(), agent: str = "player_0", horizon: int = 400,
-                 partner_inference=None, oracle_partner: int | None = None):
+                 partner_inference=None, oracle_partner: int | None = None, value_model=None):
         if agent not in AGENTS:
             raise ValueError(f"unknown agent {agent!r}; agents are {', '.join(AGENTS)}")
         if planner.partner_mode not in PARTNER_MODES:
             raise ValueError(f"unknown partner_mode {planner.partner_mode!r}; valid: {', '.join(PARTNER_MODES)}")
         if planner.plan_steps > planner.horizon:
             raise ValueError(f"plan_steps {planner.plan_steps} exceeds the horizon {planner.horizon}")
+        if planner.value_steps is not None and value_model is None:
+            raise ValueError("PlannerConfig.value_steps needs a value model (value_model=...)")
         if planner.partner_mode == "oracle" and oracle_partner is None:
             raise ValueError("partner_mode 'oracle' needs oracle_partner (a training partner id)")
         self.layout = load_layout(layout)
@@ -119,6 +132,7 @@ class DizcoPolicy(PolicyBase):
         self.proposer = LearnedProposer(proposer, planner) if proposer is not None else None
         self.imaginer = LearnedImaginer(world_model, planner) if world_model is not None else None
         self.reward = PlaneReward(self.layout, planner_reward(planner))
+        self.value = LearnedValue(value_model, self.layout) if value_model is not None else None
         self.inverse = InverseDynamics(self.layout, horizon, margin=planner.grounding_margin)
         self.partner_inference = partner_inference
         self.oracle_partner = oracle_partner
@@ -143,12 +157,18 @@ class DizcoPolicy(PolicyBase):
                                     f"dizco train models --layout {layout} --model world_model (and --model proposer)")
         world, _ = load_model(folder / "world_model", kind="world_model", layout=layout, device=device)
         proposer, _ = load_model(folder / "proposer", kind="proposer", layout=layout, device=device)
+        value = None
+        if planner.value_steps is not None:
+            if not (folder / "value.json").exists():
+                raise FileNotFoundError(f"value_steps needs the value model {folder.name}/value.*; train it with: "
+                                        f"python -m dizco_agent.train_models --layout {layout} --model value")
+            value, _ = load_model(folder / "value", kind="value", layout=layout, device=device)
         inference = None
         if planner.partner_mode == "infer":
             from .planning.partner_inference import PartnerInference
             inference = PartnerInference(layout)
         return cls(layout, world, proposer, planner, runtime, agent=agent, partner_inference=inference,
-                   oracle_partner=overrides.get("oracle_partner"))
+                   oracle_partner=overrides.get("oracle_partner"), value_model=value)
 
     # -- the policy interface -------------------------------------------------------------------
     def seed(self, seed: int) -> None:
@@ -232,7 +252,8 @@ class DizcoPolicy(PolicyBase):
                         cfg.reward_to_go, self._partner_condition(), seed=cfg.seed * 100_003 + self._plans,
                         aggregate=cfg.aggregate, warm=self._warm_plan(t) if cfg.warm_start else None,
                         score_grounded=cfg.score_grounded, grounded_steps=cfg.grounded_steps,
-                        frame_tiebreak=cfg.frame_tiebreak, discount=cfg.discount)
+                        frame_tiebreak=cfg.frame_tiebreak, discount=cfg.discount, value=self.value,
+                        value_steps=cfg.value_steps)
         self.last_search = result
         self._chosen = (t, result.plan)
         return result.actions

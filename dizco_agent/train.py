@@ -39,8 +39,9 @@ from safetensors.torch import load_file, save_file
 from torch import nn
 from torch.utils.data import default_collate
 
-from dizco_agent.config import ProposerConfig, WorldModelConfig
+from dizco_agent.config import ProposerConfig, ValueConfig, WorldModelConfig
 from dizco_agent.models.proposer import ActionProposer
+from dizco_agent.models.value import ValueModel
 from dizco_agent.models.world_model import WorldModel
 from dizco_envs.atomic_file import atomic_write, atomic_write_json
 from dizco_envs.overcooked.layouts import load_layout
@@ -49,8 +50,9 @@ FORMAT_VERSION = 1
 KINDS: dict[str, tuple[type, type[nn.Module]]] = {
     "world_model": (WorldModelConfig, WorldModel),
     "proposer": (ProposerConfig, ActionProposer),
+    "value": (ValueConfig, ValueModel),
 }
-ModelConfig = WorldModelConfig | ProposerConfig
+ModelConfig = WorldModelConfig | ProposerConfig | ValueConfig
 
 
 class CheckpointError(ValueError):
@@ -146,7 +148,7 @@ def _plot_losses(path: Path, losses: list[list[float]], title: str) -> None:
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(6, 3.5))
     ax.plot([s for s, _ in losses], [v for _, v in losses])
-    ax.set(xlabel="step", ylabel="EDM loss", yscale="log", title=title)
+    ax.set(xlabel="step", ylabel="training loss", yscale="log", title=title)
     fig.tight_layout()
     atomic_write(path, lambda p: fig.savefig(p, format="png", dpi=100))
     plt.close(fig)

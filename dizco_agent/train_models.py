@@ -1,8 +1,9 @@
-"""Train the DiZCo world model and action proposer on the expert x partners dataset.
+"""Train the DiZCo world model, action proposer and state value on the expert x partners dataset.
 
     dizco data dizco --layout counter_circuit                 # first: the dataset
     python -m dizco_agent.train_models --layout counter_circuit --model world_model [--steps N]
     python -m dizco_agent.train_models --layout counter_circuit --model proposer
+    python -m dizco_agent.train_models --layout counter_circuit --model value
 
 Windows come from ``runs/<layout>/data`` (``WindowDataset``; 5% of episodes held out for the
 accuracy benchmarks, split by episode with a fixed seed). The world model's partner embedding
@@ -22,14 +23,14 @@ import torch
 
 from baselines.registry import training_population
 
-from .config import ProposerConfig, WorldModelConfig
+from .config import ProposerConfig, ValueConfig, WorldModelConfig
 from .dataset import default_data_dir
 from .windows import WindowDataset
 from .policy import CHECKPOINTS
 from .train import TrainConfig, export_model, train
 
 HELD_OUT_FRAC = 0.05
-CONFIGS = {"world_model": WorldModelConfig, "proposer": ProposerConfig}
+CONFIGS = {"world_model": WorldModelConfig, "proposer": ProposerConfig, "value": ValueConfig}
 
 
 def held_out_split(layout: str, horizon: int, history: int, data: str | Path | None = None,

@@ -70,6 +70,10 @@ class Proposer(Protocol):
     def propose(self, history: np.ndarray, reward_to_go: float, n: int, seed: int) -> np.ndarray: ...
 
 
+class Value(Protocol):
+    def __call__(self, frames: np.ndarray) -> np.ndarray: ...     # (N, 20, W, H) real frames -> (N,)
+
+
 class Imaginer(Protocol):
     def imagine(self, state: np.ndarray, plans: np.ndarray, partner: PartnerCondition, sims: int,
                 seed: int) -> np.ndarray: ...
@@ -109,14 +113,17 @@ def search(state: EngineState, ego_seat: int, history: np.ndarray, proposer: Pro
            plan_steps: int, reward_to_go: float, partner: PartnerCondition, seed: int = 0,
            aggregate: Aggregate = Aggregate.MAX, warm: np.ndarray | None = None,
            score_grounded: bool = False, grounded_steps: int | None = None,
-           frame_tiebreak: bool = False, discount: float = 1.0) -> SearchResult:
+           frame_tiebreak: bool = False, discount: float = 1.0, value: Value | None = None,
+           value_steps: int | None = None) -> SearchResult:
     """Algorithm 1 from the real ``state`` (one kitchen) with the ego in seat ``ego_seat``;
     ``warm`` (H,): an extra candidate placed first (see the module docstring); ``score_grounded``:
     score each trajectory on its real successors (``InverseDynamics.ground_batch``), not on the
     imagined frames; ``grounded_steps``: only the first k steps (None: all H), the rest of the
     trajectory scored on its imagined frames; ``frame_tiebreak`` (with ``score_grounded``): rank
     trajectories tied on their grounded return by the return of their imagined frames;
-    ``discount``: step k's reward counts ``discount ** k`` (1: Algorithm 1's plain sum)."""
+    ``discount``: step k's reward counts ``discount ** k`` (1: Algorithm 1's plain sum);
+    ``value`` with ``value_steps = k`` (with ``score_grounded``): ground k steps and add
+    ``discount ** k * value(k-th real successor)`` instead of scoring the rest."""
     plans = np.asarray(proposer.propose(history, reward_to_go, num_candidates, seed), np.int64)
     if plans.ndim != 2 or plans.shape[0] != num_candidates:
         raise ValueError(f"proposer returned plans of shape {plans.shape}, expected ({num_candidates}, H)")
@@ -134,9 +141,15 @@ def search(state: EngineState, ego_seat: int, history: np.ndarray, proposer: Pro
     flat = futures.reshape(i_n * j_n, *futures.shape[2:])
     if score_grounded:
         k = plans.shape[1] if grounded_steps is None else min(int(grounded_steps), plans.shape[1])
+        if value_steps is not None:
+            if value is None:
+                raise ValueError("value_steps needs a value function")
+            k = min(int(value_steps), plans.shape[1])
         real = inverse.ground_batch(state, flat[:, :k], ego_seat, np.repeat(plans, j_n, axis=0))
         returns = reward.trajectory_return(s0, real, discount)
-        if k < plans.shape[1]:
+        if value_steps is not None:
+            returns = returns + discount ** k * np.asarray(value(real[:, -1]), np.float32)
+        elif k < plans.shape[1]:
             # The tail's transitions are the imagined ones (frame k-1 -> k on), not grounded frame
             # k-1 -> imagined frame k, which would credit whatever the two disagree about.
             returns = returns + discount ** k * reward.trajectory_return(flat[:, k - 1], flat[:, k:], discount)

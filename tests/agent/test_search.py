@@ -218,3 +218,28 @@ def test_a_discount_prefers_the_plan_that_delivers_sooner():
     # the imagined tail of a grounded prefix is discounted from where it starts
     tail = search(*args, **kw, discount=0.9, grounded_steps=2)
     np.testing.assert_allclose(tail.returns[:, 0], discounted.returns[:, 0], rtol=1e-6)
+
+
+def test_a_value_at_the_end_of_the_grounded_prefix_ranks_plans_that_deliver_nothing_yet():
+    layout = load_layout("counter_circuit")
+    state = _soup_at_window_state()
+    stay = [Action.STAY] * 8
+    step_south = [Action.SOUTH] + [Action.STAY] * 7                   # one step towards the window
+    history = encode_lossless(layout, state, 400)[:, 0]
+    seen = []
+
+    def value(frames):                      # stand-in V: 1 where the ego stands on row 2
+        seen.append(frames.shape)
+        ego = frames[:, 0].reshape(len(frames), -1).argmax(axis=1)
+        return (ego % layout.height == 2).astype(np.float32)
+
+    kw = dict(num_candidates=2, sims_per_candidate=1, plan_steps=1, reward_to_go=150.0,
+              partner=PartnerCondition.unconditional(), score_grounded=True)
+    args = (state, 0, history, FixedPlans([stay, step_south]), EngineImaginer(layout, Stay()), PlaneReward(layout),
+            InverseDynamics(layout))
+    assert search(*args, **kw).best == (0, 0)                          # a tie at 0: candidate 0
+    valued = search(*args, **kw, value=value, value_steps=2)
+    assert valued.returns[:, 0].tolist() == [0.0, 1.0] and valued.best == (1, 0)
+    assert seen == [(2, 20, layout.width, layout.height)]              # V of the 2nd real successors, batched
+    with pytest.raises(ValueError, match="value function"):
+        search(*args, **kw, value_steps=2)

@@ -88,3 +88,49 @@ def test_shipped_proposer_alone_replans_every_step_unless_told(workspace):
         for _ in range(6):
             obs, *_ = env.step({"player_0": agent.act(obs["player_0"]), "player_1": 4})
         assert agent.planner_cfg.plan_steps == every and agent.runtime.stats.plans == -(-6 // every)
+
+
+def test_value_model_learns_its_targets_and_plans(workspace):
+    import numpy as np
+    import torch
+
+    from dizco_agent.config import ValueConfig
+    from dizco_agent.models.value import ValueModel
+    from dizco_agent.train import load_model
+    from dizco_agent.train_models import training_windows
+    windows = training_windows("counter_circuit", 32, 0, None)
+    batch = {k: torch.as_tensor(v) for k, v in windows.batch(np.arange(min(64, len(windows)))).items()
+             if isinstance(v, np.ndarray)}
+    # the target is the window's team reward plus the potting / soup pick-up shaping
+    fresh = ValueModel(ValueConfig())
+    target = fresh.targets(batch)
+    team = (batch["rewards"] * batch["mask"]).sum(1)
+    assert (target >= team - 1e-4).all() and target.sum() > team.sum()
+    # a small net fits them on one batch (Adam, 150 steps) far better than their mean
+    torch.manual_seed(0)
+    small = ValueModel(ValueConfig(hidden_channels=16, blocks=1))
+    small.fit_normalizer([batch])
+    opt = torch.optim.Adam(small.parameters(), lr=3e-3)
+    for _ in range(150):
+        opt.zero_grad()
+        small.loss(batch).backward()
+        opt.step()
+    with torch.no_grad():
+        fitted = ((small(batch["state"]) - target) ** 2).mean()
+    assert fitted < 0.5 * ((target - target.mean()) ** 2).mean()
+    # the command trains, exports (with its command) and the planner uses it
+    for model in ("world_model", "proposer", "value"):
+        assert train_models.main(["--layout", "counter_circuit", "--model", model, "--steps", "2"]) == 0
+    value, meta = load_model(workspace / "ckpt" / "counter_circuit" / "value", kind="value", layout="counter_circuit")
+    assert "--model value" in meta["command"]
+    with pytest.raises(ValueError, match="states"):
+        value(torch.zeros(2, 6, 5, 26))
+    agent = DizcoPolicy.from_pretrained("counter_circuit", root=workspace / "ckpt", num_candidates=2,
+                                        sims_per_candidate=1, partner_mode="unconditional", synchronous=True,
+                                        value_steps=4)
+    obs, _ = overcooked_v0.parallel_env(horizon=10).reset(seed=0)
+    agent.act(obs["player_0"])
+    assert agent.last_search.returns.shape == (2, 1) and np.isfinite(agent.last_search.returns).all()
+    (workspace / "ckpt" / "counter_circuit" / "value.json").unlink()
+    with pytest.raises(FileNotFoundError, match="--model value"):
+        DizcoPolicy.from_pretrained("counter_circuit", root=workspace / "ckpt", value_steps=4)
