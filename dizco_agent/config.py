@@ -209,7 +209,9 @@ class PlannerConfig:
     discount: float = 1.0
     # Add the dish and ingredient pick-up terms to R's shaping (planning/reward.py; dish 3, the
     # reference's dish reward, ingredient 1): most searches tie at 0, with no potting or soup
-    # pick-up within reach of any candidate; a pick-up is the step before those.
+    # pick-up within reach of any candidate; a pick-up is the step before those. With bc_train,
+    # n = 16, a plan every step (search-rule ablation, rule grounded_pickups): counter circuit
+    # 87.5 vs 91.2 without, multi-strategy 80.0 vs 90.0; so off.
     pickup_shaping: bool = False
     # With score_grounded: ground only the first k steps and add the learned state value V of the
     # k-th real successor (dizco_agent/models/value.py, shipped as value.*) instead of scoring the
