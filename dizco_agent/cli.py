@@ -6,7 +6,7 @@
     dizco train family F --layout L          a PPO family: selfplay, fcp, ppo_bc, mep, comedi, expert
     dizco train bc --all                     the BC policies and the held-out human proxy
     dizco train manifest --layout L          (re)write the training-population manifest
-    dizco train models --layout L --model M  the DiZCo world model / action proposer
+    dizco train models --layout L --model M  the DiZCo world model / action proposer / state value
     dizco evaluate B [args]                  a benchmark: crossplay, env_speed, ... (python -m benchmarks.B)
     dizco play --partner P [--record DIR]    play live in the browser with an agent
 

@@ -132,3 +132,15 @@ def test_zsc_table_frame_scoring_row_is_opt_in_and_the_default_scores_grounded()
     assert (agent.planner_cfg.num_candidates, agent.planner_cfg.sims_per_candidate) == (5, 2)
     assert agent.planner_cfg.plan_steps == 2                  # as measured, whatever the default
     agent.close()
+
+
+def test_zsc_table_learned_value_row_is_opt_in_and_loads_the_shipped_value():
+    from benchmarks import zsc_table
+    method = next(m for m in zsc_table.METHODS if m.name == "dizco_value")
+    assert not method.default and method.paper_key == "dizco"
+    agent = method.factory("multi_strategy", 4).make()
+    assert agent.planner_cfg.value_steps == 8 and agent.planner_cfg.score_grounded and agent.value is not None
+    agent.close()
+    default = next(m for m in zsc_table.METHODS if m.name == "dizco_infer").factory("multi_strategy", 4).make()
+    assert default.planner_cfg.value_steps is None and default.value is None
+    default.close()
