@@ -90,7 +90,7 @@ def test_shipped_proposer_alone_replans_every_step_unless_told(workspace):
         assert agent.planner_cfg.plan_steps == every and agent.runtime.stats.plans == -(-6 // every)
 
 
-def test_value_model_learns_its_targets_and_plans(workspace):
+def test_value_model_learns_its_targets_and_plans(workspace, monkeypatch):
     import numpy as np
     import torch
 
@@ -131,6 +131,10 @@ def test_value_model_learns_its_targets_and_plans(workspace):
     obs, _ = overcooked_v0.parallel_env(horizon=10).reset(seed=0)
     agent.act(obs["player_0"])
     assert agent.last_search.returns.shape == (2, 1) and np.isfinite(agent.last_search.returns).all()
+    from benchmarks import value_accuracy
+    monkeypatch.setattr(value_accuracy, "CHECKPOINTS", workspace / "ckpt")
+    acc = value_accuracy.value_accuracy("counter_circuit", "runs/counter_circuit/data", windows=50)
+    assert acc["windows"] == 50 and acc["r2"] <= 1 and acc["rmse"] >= 0 and "--model value" in acc["model_command"]
     (workspace / "ckpt" / "counter_circuit" / "value.json").unlink()
     with pytest.raises(FileNotFoundError, match="--model value"):
         DizcoPolicy.from_pretrained("counter_circuit", root=workspace / "ckpt", value_steps=4)
