@@ -57,7 +57,9 @@ SEARCH_RULES = {"paper": SearchRule(Aggregate.MAX, False),      # Algorithm 1: t
                 # all grounded; R also pays dish and ingredient pick-ups
                 "grounded_pickups": SearchRule(Aggregate.MAX, False, True, pickup_shaping=True),
                 # the first 8 steps grounded, then the learned value V of the 8th real successor
-                "grounded_value": SearchRule(Aggregate.MAX, False, True, value_steps=8)}
+                "grounded_value": SearchRule(Aggregate.MAX, False, True, value_steps=8),
+                # the same with 4 grounded steps: less of the open-loop drift before V
+                "grounded_value4": SearchRule(Aggregate.MAX, False, True, value_steps=4)}
 PROPOSER_ALONE = "proposer alone"
 
 
