@@ -26,7 +26,7 @@ import torch
 from baselines import registry
 from baselines.evaluate import play_pair
 from baselines.policy import Policy
-from dizco_agent.config import PlannerConfig, ProposerConfig, RuntimeConfig, WorldModelConfig
+from dizco_agent.config import PlannerConfig, ProposerConfig, RuntimeConfig, ValueConfig, WorldModelConfig
 from dizco_agent.policy import CHECKPOINTS, DizcoPolicy, pick_device
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -66,6 +66,7 @@ def load_models(layout: str, tiny: bool, device: str = "auto",
                 need: Sequence[str] = ("world_model", "proposer")) -> Models:
     """The shipped models, or tiny untrained ones; exits naming the training command if missing."""
     from dizco_agent.models.proposer import ActionProposer
+    from dizco_agent.models.value import ValueModel
     from dizco_agent.models.world_model import WorldModel
     dev = str(pick_device(device))
     if tiny:
@@ -74,8 +75,10 @@ def load_models(layout: str, tiny: bool, device: str = "auto",
                                             blocks=2, cond_dim=32, action_embed=4)).to(dev).eval()
         proposer = ActionProposer(ProposerConfig(layout=layout, base_channels=16, cond_dim=32,
                                                  state_embed=16)).to(dev).eval()
+        # a tiny value too, so the value_steps rules run in the smoke tests as in the real thing
+        value = ValueModel(ValueConfig(layout=layout, hidden_channels=8, blocks=1)).to(dev).eval()
         return Models(world if "world_model" in need else None, proposer if "proposer" in need else None,
-                      "untrained-tiny", dev)
+                      "untrained-tiny", dev, value if "world_model" in need else None)
     from dizco_agent.train import load_model
     folder = CHECKPOINTS / layout
     loaded = {}

@@ -94,7 +94,8 @@ def test_search_rule(tmp_path, capsys):
     doc, printed = _run("search_rule", PLAY + ["--partners", "scripted_onion_first", "--partner-mode",
                                               "unconditional"], tmp_path, capsys)
     rules = ["paper", "mean", "mean_warm", "grounded", "grounded_mean", "grounded_mean_warm", "grounded_8",
-             "grounded_16", "grounded_tiebreak"]
+             "grounded_16", "grounded_tiebreak", "grounded_discount", "grounded_pickups", "grounded_value",
+             "grounded_value4"]
     assert doc["variants"] == [f"{wm} / {r}" for wm in ("learned", "engine") for r in rules] + ["proposer alone"]
     assert [c["variant"] for c in doc["cells"]] == doc["variants"]
     _check_cells(doc["cells"], 2)
