@@ -45,7 +45,7 @@ class Models:
     proposer: Any              # ActionProposer (eval mode) or None when not needed
     source: str                # "shipped" | "untrained-tiny"
     device: str
-    value: Any = None          # ValueModel when shipped (PlannerConfig.value_steps), else None
+    value: Any = None          # ValueModel (PlannerConfig.value_steps) when shipped or tiny, else None
 
     def info(self) -> dict:
         count = (lambda m: None if m is None else int(sum(p.numel() for p in m.parameters())))
