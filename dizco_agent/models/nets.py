@@ -18,6 +18,7 @@ Shape glossary (B = batch, L = sequence length, C = channels, D = ``cond_dim``):
 from __future__ import annotations
 
 import math
+from typing import Iterable
 
 import numpy as np
 import torch
@@ -80,6 +81,16 @@ class Normalizer(nn.Module):
         """Per-channel data range (C,) seen in training; a constant channel keeps a width of 1."""
         self.lo.copy_(lo)
         self.hi.copy_(torch.maximum(hi, lo + 1))
+
+    @torch.no_grad()
+    def fit(self, planes: Iterable[Tensor]) -> None:
+        """The per-channel range of channel-last raw ``planes`` (any leading dims), over all of them."""
+        ranges = [(x.flatten(0, -2).amin(0), x.flatten(0, -2).amax(0))
+                  for x in (p.to(self.lo.device).float() for p in planes)]
+        if not ranges:
+            raise ValueError("fit_normalizer needs at least one batch")
+        lows, highs = zip(*ranges)
+        self.set_range(torch.stack(lows).amin(0), torch.stack(highs).amax(0))
 
     def _affine(self, channels: slice | list[int] | None, shape: tuple[int, ...]) -> tuple[Tensor, Tensor]:
         lo, hi = (self.lo, self.hi) if channels is None else (self.lo[channels], self.hi[channels])

@@ -71,12 +71,7 @@ class ActionProposer(nn.Module):
     @torch.no_grad()
     def fit_normalizer(self, batches: Iterable[Mapping[str, Tensor]]) -> None:
         """Per-channel ranges of the history states in ``batches`` (chunks of training windows)."""
-        ranges = [(h.amin((0, 1, 2, 3)), h.amax((0, 1, 2, 3)))
-                  for h in (b["history"].to(self.device).float() for b in batches)]
-        if not ranges:
-            raise ValueError("fit_normalizer needs at least one batch")
-        lows, highs = zip(*ranges)
-        self.normalizer.set_range(torch.stack(lows).amin(0), torch.stack(highs).amax(0))
+        self.normalizer.fit(b["history"] for b in batches)
 
     # ------------------------------------------------------------ the denoiser
 

@@ -60,16 +60,9 @@ class ValueModel(nn.Module):
     def device(self) -> torch.device:
         return self.normalizer.lo.device
 
-    @torch.no_grad()
     def fit_normalizer(self, batches: Iterable[Mapping[str, Tensor]]) -> None:
-        lo = torch.full((NUM_CHANNELS,), float("inf"), device=self.device)
-        hi = torch.full((NUM_CHANNELS,), float("-inf"), device=self.device)
-        for batch in batches:
-            state = batch["state"].to(self.device).float()
-            lo, hi = torch.minimum(lo, state.amin((0, 1, 2))), torch.maximum(hi, state.amax((0, 1, 2)))
-        if not torch.isfinite(lo).all():
-            raise ValueError("fit_normalizer needs at least one batch")
-        self.normalizer.set_range(lo, hi)
+        """Per-channel ranges of the states in ``batches`` (chunks of training windows)."""
+        self.normalizer.fit(b["state"] for b in batches)
 
     def forward(self, state) -> Tensor:
         """(B, W, Hg, 26) raw planes -> (B,) V in reward units."""

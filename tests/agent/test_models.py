@@ -143,6 +143,17 @@ def test_default_configs_build_and_run():
     assert pr.sample(torch.zeros(1, 5, 8, 5, 26), 150.0, 3, SamplerConfig(steps=1), 1.5).shape == (3, H)
 
 
+def test_normalizer_fits_the_range_over_batches_of_any_leading_shape():
+    from dizco_agent.models.nets import Normalizer
+    norm = Normalizer(3)
+    norm.fit([torch.tensor([[[0.0, 5.0, 2.0], [1.0, 1.0, 1.0]]]), torch.tensor([[3.0, -1.0, 2.0]])])
+    assert norm.lo.tolist() == [0.0, -1.0, 1.0] and norm.hi.tolist() == [3.0, 5.0, 2.0]
+    norm.fit([torch.full((2, 4, 3), 7.0)])                  # a constant channel keeps a width of one
+    assert norm.lo.tolist() == [7.0] * 3 and norm.hi.tolist() == [8.0] * 3
+    with pytest.raises(ValueError, match="at least one batch"):
+        norm.fit([])
+
+
 def test_unet_length_and_identity_start():
     net = TemporalUNet(6, 6, 8, base=8, mults=(1, 2, 4))
     assert net(torch.randn(2, 32, 6), torch.randn(2, 8)).shape == (2, 32, 6)
