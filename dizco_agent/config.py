@@ -216,7 +216,10 @@ class PlannerConfig:
     # With score_grounded: ground only the first k steps and add the learned state value V of the
     # k-th real successor (dizco_agent/models/value.py, shipped as value.*) instead of scoring the
     # rest; None: off. A plan's later steps are never played re-planning every step, and its
-    # grounded trajectory earns nearly all its reward in the first 8 steps (search trace).
+    # grounded trajectory earns nearly all its reward in the first 8 steps (search trace). With
+    # bc_train, n = 16, a plan every step (search-rule ablation): k = 8 (rule grounded_value)
+    # counter circuit 91.2, multi-strategy 90.0, level with the default's 91.2 / 90.0; k = 4
+    # (grounded_value4) 90.0 / 82.5; so off (the opt-in zsc row dizco_value has k = 8).
     value_steps: int | None = None
     sampler: SamplerConfig = field(default_factory=SamplerConfig)
     device: str = "auto"               # "auto" picks CUDA when present
