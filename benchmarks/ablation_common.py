@@ -76,9 +76,10 @@ def load_models(layout: str, tiny: bool, device: str = "auto",
         proposer = ActionProposer(ProposerConfig(layout=layout, base_channels=16, cond_dim=32,
                                                  state_embed=16)).to(dev).eval()
         # a tiny value too, so the value_steps rules run in the smoke tests as in the real thing
-        value = ValueModel(ValueConfig(layout=layout, hidden_channels=8, blocks=1)).to(dev).eval()
+        value = (ValueModel(ValueConfig(layout=layout, hidden_channels=8, blocks=1)).to(dev).eval()
+                 if "world_model" in need else None)
         return Models(world if "world_model" in need else None, proposer if "proposer" in need else None,
-                      "untrained-tiny", dev, value if "world_model" in need else None)
+                      "untrained-tiny", dev, value)
     from dizco_agent.train import load_model
     folder = CHECKPOINTS / layout
     loaded = {}
