@@ -75,7 +75,18 @@ def _mep(layout: str) -> list[PPOConfig]:
                                               snapshots=(1.0,))]
 
 
-COMEDI_SEEDS = (0, 1, 2)
+# Member k's warm start. Trained from scratch, the cross-play penalty (-0.5 x team reward with a
+# competent earlier member) was learnt before cooking was: on counter circuit both later members
+# settled on blocking the kitchen and scored 0 in self-play too. Members 1 and 2 therefore start at
+# member 0's weights; the self-play kitchens (twice the cross-play ones) keep them cooking while
+# cross-play pushes them away - but not far: cross-play with member 0 stayed at 115-130 against
+# 135-160 in self-play, one convention, and the best response to them overfitted it. Members 3 and
+# 4 start at the other self-play seeds' final policies, competent conventions that score about 0
+# with member 0 (the self-play cross-play matrix), so the cross-play term starts satisfied and the
+# mixed-play kitchens teach them to finish what the earlier members started. Needs the self-play
+# family.
+COMEDI_WARM_STARTS = ("", "comedi_s0", "comedi_s0", "sp_s1", "sp_s2")
+COMEDI_SEEDS = tuple(range(len(COMEDI_WARM_STARTS)))
 # The best response samples the members it does worst with (MEP's prioritization) for MEP's 15M
 # samples: sampling the pool uniformly for 5M, its return with the pool plateaued at 30-35 on
 # counter circuit from 3M on; prioritized it reaches 102 at 15M.
@@ -83,13 +94,8 @@ COMEDI_BR_STEPS = 15_000_000
 
 
 def _comedi(layout: str) -> list[PPOConfig]:
-    # Members after the first start at the first one's weights. Trained from scratch, the cross-play
-    # penalty (-0.5 x team reward with a competent earlier member) was learnt before cooking was:
-    # on counter circuit both later members settled on blocking the kitchen and scored 0 in
-    # self-play too. Started competent, the self-play kitchens (twice the cross-play ones) keep them
-    # cooking while cross-play pushes their conventions away from the earlier members'.
     members = [replace(BASE, layout=layout, name=f"comedi_s{s}", seed=400 + s, total_steps=4_000_000,
-                       xp_min_pool="comedi_members", xp_coef=0.5, init_from="comedi_s0" if s else "")
+                       xp_min_pool="comedi_members", xp_coef=0.5, init_from=COMEDI_WARM_STARTS[s])
                for s in COMEDI_SEEDS]
     return members + [replace(BASE, layout=layout, name="comedi", seed=500, partners="comedi_pool",
                               prioritized_beta=3.0, total_steps=COMEDI_BR_STEPS, snapshots=(1.0,))]
@@ -136,8 +142,17 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("family", choices=sorted(FAMILIES))
     parser.add_argument("--layout", default="counter_circuit")
+    parser.add_argument("--only", nargs="+", default=None, metavar="NAME",
+                        help="train only these runs of the family (the others must be shipped already)")
     args = parser.parse_args(argv)
-    for cfg in FAMILIES[args.family].configs(args.layout):
+    configs = FAMILIES[args.family].configs(args.layout)
+    if args.only:
+        unknown = sorted(set(args.only) - {c.name for c in configs})
+        if unknown:
+            parser.error(f"--only: {', '.join(unknown)} not in family {args.family!r}; "
+                         f"its runs: {', '.join(c.name for c in configs)}")
+        configs = [c for c in configs if c.name in args.only]
+    for cfg in configs:
         print(f"== {args.family}: {cfg.layout}/{cfg.name}")
         train(cfg)
     return 0

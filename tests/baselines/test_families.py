@@ -23,8 +23,23 @@ def test_every_family_names_known_pools_and_earlier_warm_starts(layout):
 def test_comedi_members_after_the_first_start_competent():
     cfgs = FAMILIES["comedi"].configs("counter_circuit")
     members = [c for c in cfgs if c.xp_min_pool]
-    assert members[0].init_from == "" and all(c.init_from == members[0].name for c in members[1:])
+    assert members[0].init_from == ""
+    # Every later member starts at a competent policy: member 0's, or another self-play seed's
+    # (a different convention), never from scratch.
+    starts = [c.init_from for c in members[1:]]
+    assert all(s == members[0].name or s.startswith("sp_s") for s in starts)
+    assert {s for s in starts if s.startswith("sp_s")} == {"sp_s1", "sp_s2"}
     assert cfgs[-1].partners == "comedi_pool" and cfgs[-1].snapshots == (1.0,)
+
+
+def test_families_only_trains_the_named_runs(monkeypatch):
+    from baselines import families
+    trained = []
+    monkeypatch.setattr(families, "train", lambda cfg: trained.append(cfg.name))
+    assert families.main(["comedi", "--layout", "multi_strategy", "--only", "comedi_s4", "comedi"]) == 0
+    assert trained == ["comedi_s4", "comedi"]                  # the family's order, not the flag's
+    with pytest.raises(SystemExit):
+        families.main(["comedi", "--only", "comedi_s9"])
 
 
 def test_expert_warm_start_per_layout():
