@@ -1,7 +1,7 @@
 """How well each cooperator plays with the TRAINING population (never the held-out partners).
 
     python -m benchmarks.population_scores --layout counter_circuit [--policies expert fcp ...]
-                                           [--episodes 4] [--seed 7] [--json PATH]
+                                           [--episodes 4] [--seed 7] [--json PATH [--merge]]
 
 For every policy: the team reward with each partner of the layout's manifest
 (``baselines.training_population``), ``--episodes`` 400-step episodes in each seat, and over the
@@ -12,6 +12,7 @@ expert``): the held-out human proxy is not consulted, so choosing by it leaks no
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +38,18 @@ def population_scores(layout: str, policy: str, episodes: int, seed: int) -> dic
             "partners": len(values), "bc_train": per.get("bc_train"), "per_partner": per}
 
 
+def merge_rows(old: dict, new: dict) -> dict:
+    """``old`` with ``new``'s rows in place of the same policies' (appended when new); the two
+    must be measured alike, or one table would mix episode counts or seeds."""
+    for key in ("layout", "episodes_per_seat", "seed"):
+        if old.get(key) != new[key]:
+            raise SystemExit(f"error: cannot merge: the existing JSON has {key} = {old.get(key)!r}, "
+                             f"this run {new[key]!r}")
+    fresh = {r["policy"]: r for r in new["rows"]}
+    rows = [fresh.pop(r["policy"], r) for r in old["rows"]]
+    return {**old, "rows": rows + list(fresh.values())}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--layout", default="counter_circuit", choices=available_layouts())
@@ -44,7 +57,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=4, help="episodes per seat and partner")
     parser.add_argument("--seed", type=int, default=7)
     parser.add_argument("--json", type=Path)
+    parser.add_argument("--merge", action="store_true",
+                        help="replace these policies' rows in an existing --json (same layout, episodes and seed)")
     args = parser.parse_args(argv)
+    if args.merge and not args.json:
+        parser.error("--merge needs --json")
     shipped = registry.available(args.layout)
     names = args.policies or [n for n in COOPERATORS if n in shipped]
     missing = [n for n in names if n not in shipped]
@@ -59,6 +76,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {r['policy']} | {r['mean']:.1f} | {r['zeros']}/{r['partners']} | {bc} |")
     if args.json:
         doc = {"layout": args.layout, "episodes_per_seat": args.episodes, "seed": args.seed, "rows": rows}
+        if args.merge and args.json.exists():
+            doc = merge_rows(json.loads(args.json.read_text()), doc)
         atomic_write_json(args.json, doc)
     return 0
 

@@ -92,6 +92,18 @@ def test_population_scores_use_the_training_manifest_only(tmp_path, capsys):
         population_scores.main(["--layout", "multi_strategy", "--policies", "no_such_policy"])
 
 
+def test_population_scores_merge_replaces_only_the_rerun_policies():
+    from benchmarks.population_scores import merge_rows
+    old = {"layout": "x", "episodes_per_seat": 4, "seed": 7,
+           "rows": [{"policy": "fcp", "mean": 1.0}, {"policy": "comedi", "mean": 2.0}]}
+    new = {"layout": "x", "episodes_per_seat": 4, "seed": 7,
+           "rows": [{"policy": "comedi", "mean": 9.0}, {"policy": "mep", "mean": 3.0}]}
+    merged = merge_rows(old, new)
+    assert [(r["policy"], r["mean"]) for r in merged["rows"]] == [("fcp", 1.0), ("comedi", 9.0), ("mep", 3.0)]
+    with pytest.raises(SystemExit, match="seed"):
+        merge_rows(old, {**new, "seed": 8})
+
+
 def test_zsc_table_paper_search_budget_row_is_opt_in():
     """The paper's offline budget (I = 10, J = 5) is a row of its own, left out of the main job."""
     from benchmarks import zsc_table
