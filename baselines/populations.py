@@ -9,6 +9,8 @@ pool rather than listing checkpoints; ``load_population_partner`` builds one for
 """
 from __future__ import annotations
 
+import re
+
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
@@ -120,22 +122,37 @@ POOLS: dict[str, Pool] = {
 }
 
 
-def pool_names(pool: str, layout: str, exclude: str = "") -> list[str]:
-    """The shipped policy names in ``pool`` on ``layout`` (never the held-out human proxy)."""
+def member_index(name: str) -> int:
+    """k of a population member's name ``<family>_s<k>`` (its place in the training order)."""
+    match = re.fullmatch(r".+_s(\d+)", name)
+    if not match:
+        raise ValueError(f"{name!r} is not a population member name (<family>_s<k>)")
+    return int(match.group(1))
+
+
+def pool_names(pool: str, layout: str, exclude: str = "", before: str = "") -> list[str]:
+    """The shipped policy names in ``pool`` on ``layout`` (never the held-out human proxy).
+
+    ``before``: only the members trained before that member (lower k). A member's objective is
+    against the members before it, so a rebuild must not see later ones that happen to be shipped.
+    """
     from .registry import HELD_OUT, available
     if pool not in POOLS:
         raise ValueError(f"unknown pool {pool!r}; valid pools: {', '.join(POOLS)}")
     names = POOLS[pool].select(available(layout), layout)
     if exclude:
         names = [n for n in names if n != exclude and not n.startswith(exclude + "_")]
+    if before:
+        k = member_index(before)
+        names = [n for n in names if member_index(n) < k]
     if any(n in HELD_OUT for n in names):
         raise ValueError(f"held-out partners {HELD_OUT} never join a training pool")
     return names
 
 
-def pool_members(pool: str, layout: str, exclude: str = "") -> list[Policy]:
+def pool_members(pool: str, layout: str, exclude: str = "", before: str = "") -> list[Policy]:
     from .registry import load
-    return [load(n, layout=layout) for n in pool_names(pool, layout, exclude)]
+    return [load(n, layout=layout) for n in pool_names(pool, layout, exclude, before)]
 
 
 def load_population_partner(pool: str, layout: str, num_kitchens: int, seed: int = 0) -> PopulationPartner:

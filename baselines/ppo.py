@@ -192,14 +192,14 @@ def make_env(cfg: PPOConfig):
     from .populations import load_population_partner, pool_members
     if cfg.xp_min_pool:
         from .comedi import CrossPlayMinVecEnv
-        earlier = pool_members(cfg.xp_min_pool, cfg.layout, exclude=cfg.name)
+        earlier = pool_members(cfg.xp_min_pool, cfg.layout, before=cfg.name)
         return CrossPlayMinVecEnv(cfg.num_kitchens, earlier, layout=cfg.layout, horizon=cfg.horizon,
                                   xp_coef=cfg.xp_coef, seed=cfg.seed)
     if not cfg.partners:
         env = SelfPlayVecEnv(cfg.num_kitchens, layout=cfg.layout, horizon=cfg.horizon)
         if cfg.entropy_pool:
             from .mep import PopulationEntropyBonus
-            members = pool_members(cfg.entropy_pool, cfg.layout, exclude=cfg.name)
+            members = pool_members(cfg.entropy_pool, cfg.layout, before=cfg.name)
             return PopulationEntropyBonus(env, members, cfg.entropy_alpha)
         return env
     if cfg.partners in ("gamma_vae", "gamma_vae_ha"):   # GAMMA: partners sampled from the generative model

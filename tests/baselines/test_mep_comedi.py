@@ -78,3 +78,22 @@ def test_first_member_is_plain_selfplay():
     env.reset()
     _, rewards, dones, _ = env.step(np.full(8, 4))
     assert rewards.shape == (8,)
+
+
+def test_a_member_trains_against_the_members_before_it_only():
+    """Rebuilding member k with later members already shipped must not put them in its objective
+    (the shipped checkpoints include all five CoMeDi members and three MEP members)."""
+    import pytest
+
+    from baselines.ppo import PPOConfig, make_env
+    from baselines.populations import member_index, pool_names
+    assert pool_names("comedi_members", "counter_circuit", before="comedi_s2") == ["comedi_s0", "comedi_s1"]
+    assert pool_names("comedi_members", "counter_circuit", before="comedi_s0") == []
+    assert pool_names("mep_members", "multi_strategy", before="mep_s1") == ["mep_s0"]
+    assert "comedi_s4" in pool_names("comedi_members", "counter_circuit")
+    assert member_index("comedi_s12") == 12
+    with pytest.raises(ValueError, match="not a population member name"):
+        member_index("comedi")
+    first = make_env(PPOConfig(layout="counter_circuit", name="comedi_s0", xp_min_pool="comedi_members",
+                               num_kitchens=8))
+    assert first.partner is None and first.n_xp == first.n_mp == 0   # member 0: plain self-play
