@@ -10,7 +10,6 @@ pool rather than listing checkpoints; ``load_population_partner`` builds one for
 from __future__ import annotations
 
 import re
-
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
@@ -130,7 +129,7 @@ def member_index(name: str) -> int:
     return int(match.group(1))
 
 
-def pool_names(pool: str, layout: str, exclude: str = "", before: str = "") -> list[str]:
+def pool_names(pool: str, layout: str, before: str = "") -> list[str]:
     """The shipped policy names in ``pool`` on ``layout`` (never the held-out human proxy).
 
     ``before``: only the members trained before that member (lower k). A member's objective is
@@ -140,8 +139,6 @@ def pool_names(pool: str, layout: str, exclude: str = "", before: str = "") -> l
     if pool not in POOLS:
         raise ValueError(f"unknown pool {pool!r}; valid pools: {', '.join(POOLS)}")
     names = POOLS[pool].select(available(layout), layout)
-    if exclude:
-        names = [n for n in names if n != exclude and not n.startswith(exclude + "_")]
     if before:
         k = member_index(before)
         names = [n for n in names if member_index(n) < k]
@@ -150,9 +147,9 @@ def pool_names(pool: str, layout: str, exclude: str = "", before: str = "") -> l
     return names
 
 
-def pool_members(pool: str, layout: str, exclude: str = "", before: str = "") -> list[Policy]:
+def pool_members(pool: str, layout: str, before: str = "") -> list[Policy]:
     from .registry import load
-    return [load(n, layout=layout) for n in pool_names(pool, layout, exclude, before)]
+    return [load(n, layout=layout) for n in pool_names(pool, layout, before)]
 
 
 def load_population_partner(pool: str, layout: str, num_kitchens: int, seed: int = 0) -> PopulationPartner:

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from baselines.comedi import CrossPlayMinVecEnv
 from baselines.mep import PopulationEntropyBonus, PrioritizedPartner
@@ -83,8 +84,6 @@ def test_first_member_is_plain_selfplay():
 def test_a_member_trains_against_the_members_before_it_only():
     """Rebuilding member k with later members already shipped must not put them in its objective
     (the shipped checkpoints include all five CoMeDi members and three MEP members)."""
-    import pytest
-
     from baselines.ppo import PPOConfig, make_env
     from baselines.populations import member_index, pool_names
     assert pool_names("comedi_members", "counter_circuit", before="comedi_s2") == ["comedi_s0", "comedi_s1"]
