@@ -3,6 +3,7 @@
     python -m baselines.gamma data --layout counter_circuit          # chunks -> runs/<layout>/gamma/
     python -m baselines.gamma train --layout counter_circuit         # -> checkpoints/<layout>/gamma_vae.*
     python -m baselines.gamma train --layout counter_circuit --ha    # -> checkpoints/<layout>/gamma_vae_ha.*
+    python -m baselines.gamma probe --layout counter_circuit         # CE and policy entropy, posterior vs prior z
 
 The model is a VAE over 100-step chunks of one player's play (``gamma_data``): the encoder maps
 each (lossless observation, one-hot action) pair through an MLP, mean-pools over the chunk and
@@ -37,6 +38,7 @@ from safetensors.torch import load_file, save_file
 from torch import nn
 
 from dizco_envs.atomic_file import atomic_write, atomic_write_json
+from dizco_envs.human_data import HUMAN_LAYOUT_NAMES
 from dizco_envs.overcooked.constants import NUM_ACTIONS
 from dizco_envs.overcooked.layouts import load_layout
 from dizco_envs.overcooked.observations import ObsType
@@ -150,20 +152,48 @@ def posteriors(model: GammaVAE, chunks: gd.Chunks, batch: int = 64) -> tuple[np.
     return np.concatenate(mus), np.concatenate(stds)
 
 
+def policy_entropy(model: GammaVAE, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+    """Mean entropy (nats) of pi(. | obs, z) over the steps of chunks (B, L, ...), one z per chunk."""
+    b, length = obs.shape[:2]
+    flat = obs.reshape(b * length, *model.obs_shape)
+    logp = torch.log_softmax(model.logits(flat, z.repeat_interleave(length, 0)), -1)
+    return -(logp.exp() * logp).sum(-1).mean()
+
+
 @torch.no_grad()
 def evaluate(model: GammaVAE, chunks: gd.Chunks, seed: int = 0, batch: int = 64) -> dict[str, float]:
-    """Cross-entropy with the posterior mean and with a prior sample (the gap = what z carries), KL."""
+    """Cross-entropy with the posterior mean and with a prior sample (the gap = what z carries), KL,
+    and the decoded policy's entropy with each (log 6 = 1.79 nats would be a uniform policy: a high
+    prior CE with a low prior entropy means a prior z decodes a confident player, just another one)."""
     g = torch.Generator().manual_seed(seed)
-    ce_post = ce_prior = kl = 0.0
+    ce_post = ce_prior = kl = ent_post = ent_prior = 0.0
     for i in range(0, len(chunks), batch):
         idx = np.arange(i, min(i + batch, len(chunks)))
         obs, act = _tensors(chunks, idx)
         mu, logvar = model.encode(obs, act)
+        z_prior = torch.randn(mu.shape, generator=g)
         w = len(idx) / len(chunks)
         ce_post += w * float(model.chunk_ce(obs, act, mu))
-        ce_prior += w * float(model.chunk_ce(obs, act, torch.randn(mu.shape, generator=g)))
+        ce_prior += w * float(model.chunk_ce(obs, act, z_prior))
         kl += w * float(kl_standard_normal(mu, logvar))
-    return {"ce_posterior": round(ce_post, 4), "ce_prior": round(ce_prior, 4), "kl": round(kl, 4)}
+        ent_post += w * float(policy_entropy(model, obs, mu))
+        ent_prior += w * float(policy_entropy(model, obs, z_prior))
+    return {"ce_posterior": round(ce_post, 4), "ce_prior": round(ce_prior, 4), "kl": round(kl, 4),
+            "entropy_posterior": round(ent_post, 4), "entropy_prior": round(ent_prior, 4)}
+
+
+def probe(layout: str, chunks_path: str | None = None, seed: int = 0) -> dict[str, dict[str, float]]:
+    """``evaluate`` of each shipped VAE of ``layout`` on held chunks: the human TRAIN chunks where the
+    layout has human games (rebuilt from the shipped games), else a chunk file from ``data``."""
+    if chunks_path is not None:
+        chunks = gd.load_chunks(chunks_path, layout)
+    elif layout in HUMAN_LAYOUT_NAMES:
+        chunks = gd.human_chunks(layout)
+    else:
+        raise ValueError(f"{layout!r} has no human games; pass --chunks PATH (e.g. the population chunks of "
+                         f"python -m baselines.gamma data --layout {layout})")
+    return {name: evaluate(load_vae(CHECKPOINTS / layout / name, layout=layout)[0], chunks, seed)
+            for name in NAMES if (CHECKPOINTS / layout / f"{name}.safetensors").exists()}
 
 
 # ----------------------------------------------------------------------------- checkpoints
@@ -372,7 +402,17 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="cmd", required=True)
     config_cli.add_flags(sub.add_parser("data", help="collect population (and human train) chunks"), gd.DataConfig)
     config_cli.add_flags(sub.add_parser("train", help="train gamma_vae (or, with --ha, gamma_vae_ha)"), GammaVAEConfig)
+    probe_cmd = sub.add_parser("probe", help="cross-entropy and policy entropy of the shipped VAEs, "
+                                             "posterior vs prior z")
+    probe_cmd.add_argument("--layout", default="counter_circuit")
+    probe_cmd.add_argument("--chunks", default=None, help="a chunk file (default: the layout's human train chunks)")
     args = parser.parse_args(argv)
+    if args.cmd == "probe":
+        try:
+            print(json.dumps(probe(args.layout, args.chunks), indent=1))
+        except ValueError as err:
+            parser.error(str(err))
+        return 0
     if args.cmd == "data":
         cfg = config_cli.from_args(gd.DataConfig, args)
         gd.build_data(cfg, command_line("data", cfg))

@@ -103,6 +103,8 @@ def test_vae_loss_decreases_on_a_tiny_dataset():
     assert after["ce_posterior"] < 0.5 * before["ce_posterior"], (before, after)
     # The two kinds of player are told apart only through z: the posterior beats a prior draw.
     assert after["ce_posterior"] < 0.5 * after["ce_prior"], after
+    # ... yet a prior draw decodes a confident player (one kind or the other), not a uniform policy.
+    assert before["entropy_prior"] > 0.9 * np.log(6) and after["entropy_prior"] < 0.5 * np.log(6), (before, after)
 
 
 def _export(tmp_dirs, name="gamma_vae", bank=None, layout="counter_circuit", shape=CC_SHAPE):
@@ -129,6 +131,16 @@ def test_checkpoint_round_trip_and_layout_mismatch(tmp_dirs):
     stem.with_suffix(".safetensors").write_bytes(b"not a safetensors file")
     with pytest.raises(CheckpointError, match="corrupt"):
         gamma.load_vae(stem)
+
+
+def test_probe_evaluates_each_shipped_vae_on_given_chunks(tmp_dirs):
+    _export(tmp_dirs)
+    path = gd.save_chunks(_synthetic(n=4, length=5), tmp_dirs / "chunks.npz")
+    out = gamma.probe("counter_circuit", str(path))
+    assert list(out) == ["gamma_vae"]      # gamma_vae_ha is not exported here
+    assert 0.0 <= out["gamma_vae"]["entropy_prior"] <= np.log(6) + 1e-4 and out["gamma_vae"]["ce_prior"] > 0
+    with pytest.raises(ValueError, match="has no human games; pass --chunks"):
+        gamma.probe("multi_strategy")
 
 
 def test_vae_partner_acts_and_resamples_z_at_episode_end(tmp_dirs):
