@@ -1,12 +1,17 @@
 """Cross-play matrix of the shipped policies (population, baselines, human proxy).
 
     python -m benchmarks.crossplay --layout counter_circuit [--episodes 20] [--policies a b c]
-                                   [--json PATH] [--png PATH]
+                                   [--json PATH] [--png PATH] [--rerun a b]
 
 Cell (i, j) is the team reward of policy i with policy j over ``--episodes`` 400-step episodes
 in each seating (i as player_0, then as player_1), reported as mean ± std over both seatings
 together; the matrix is symmetric by construction. The human proxy's column is the zero-shot
 score with the held-out human stand-in. Seeds are fixed and printed.
+
+A pair's games depend only on the two policies, which of them sits first (the earlier in the
+list) and the seed, so ``--rerun`` replays only the pairs that involve the named policies (those
+retrained) or policies missing from the ``--json`` file, and copies every other cell from it: the
+result is the full run's, in a fraction of its time.
 """
 from __future__ import annotations
 
@@ -23,11 +28,37 @@ from baselines.evaluate import play_pair
 RESULTS = Path(__file__).resolve().parent / "results"
 
 
-def crossplay(layout: str, names: list[str], episodes: int, seed: int) -> dict:
-    n = len(names)
+def reusable_cells(old: dict, layout: str, names: list[str], episodes: int, seed: int,
+                   rerun: list[str]) -> dict[tuple[str, str], tuple[float, float]]:
+    """Cells of an earlier result that a run of ``names`` would reproduce: (a, b) -> (mean, std),
+    for a before b in both lists and neither of them in ``rerun``."""
+    got = (old.get("layout"), old.get("episodes_per_seating"), old.get("seed"))
+    if got != (layout, episodes, seed):
+        raise ValueError(f"the earlier cross-play is of (layout, episodes, seed) = {got}, not "
+                         f"{(layout, episodes, seed)}; its cells cannot be reused")
+    unknown = sorted(set(rerun) - set(names))
+    if unknown:
+        raise ValueError(f"--rerun {', '.join(unknown)}: not among the policies of this run")
+    kept = [n for n in names if n in old["policies"] and n not in rerun]
+    at = {n: old["policies"].index(n) for n in kept}
+    if [n for n in sorted(kept, key=at.get)] != kept:
+        raise ValueError("the earlier cross-play lists its policies in another order; seats would differ")
+    return {(a, b): (old["mean"][at[a]][at[b]], old["std"][at[a]][at[b]])
+            for i, a in enumerate(kept) for b in kept[i:]}
+
+
+def crossplay(layout: str, names: list[str], episodes: int, seed: int,
+              reuse: dict[tuple[str, str], tuple[float, float]] | None = None) -> dict:
+    """The matrix over ``names``; ``reuse`` holds cells already played (``reusable_cells``)."""
+    n, reuse = len(names), reuse or {}
     mean, std = np.zeros((n, n)), np.zeros((n, n))
     pairs = [(i, j) for i in range(n) for j in range(i, n)]
-    for i, j in tqdm(pairs, desc=f"cross-play {layout}", unit="pair"):
+    for i, j in [(i, j) for i, j in pairs if (names[i], names[j]) in reuse]:
+        cell_mean, cell_std = reuse[names[i], names[j]]
+        mean[i, j] = mean[j, i] = cell_mean
+        std[i, j] = std[j, i] = cell_std
+    todo = [(i, j) for i, j in pairs if (names[i], names[j]) not in reuse]
+    for i, j in tqdm(todo, desc=f"cross-play {layout}", unit="pair"):
         # Two instances even for self-pairs: stateful policies keep memory per seat.
         a0, b1 = registry.load(names[i], layout, seed=seed), registry.load(names[j], layout, seed=seed + 1)
         first = play_pair(layout, a0, b1, episodes, seed=seed)
@@ -80,11 +111,23 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", type=Path)
     parser.add_argument("--png", type=Path)
+    parser.add_argument("--rerun", nargs="+", metavar="NAME",
+                        help="replay only the pairs of these policies (and of policies new to --json); "
+                             "copy the other cells from --json")
     args = parser.parse_args(argv)
     import torch
     torch.set_num_threads(1)
     names = args.policies or [n for n in registry.available(args.layout) if not n.endswith(("_init", "_mid"))]
-    result = crossplay(args.layout, names, args.episodes, args.seed)
+    reuse = None
+    if args.rerun:
+        if not (args.json and args.json.exists()):
+            parser.error("--rerun needs an existing --json file to copy the other cells from")
+        try:
+            reuse = reusable_cells(json.loads(args.json.read_text()), args.layout, names, args.episodes,
+                                   args.seed, args.rerun)
+        except ValueError as err:
+            parser.error(str(err))
+    result = crossplay(args.layout, names, args.episodes, args.seed, reuse)
     print(f"seed {args.seed}; {args.episodes} episodes per seating per pair, 400 steps each")
     print(markdown(result))
     png = args.png or RESULTS / f"crossplay_{args.layout}.png"

@@ -21,6 +21,27 @@ def test_crossplay_tiny(tmp_path, capsys):
     assert "| scripted_onion_first |" in capsys.readouterr().out
 
 
+def test_crossplay_rerun_replays_only_named_pairs_and_equals_a_full_run(tmp_path, monkeypatch):
+    three = ["scripted_lazy", "scripted_noisy", "scripted_onion_first"]
+    args = ["--layout", "counter_circuit", "--episodes", "1", "--png", str(tmp_path / "xp.png")]
+    full, part = tmp_path / "full.json", tmp_path / "part.json"
+    crossplay.main(args + ["--policies", *three, "--json", str(full)])
+    crossplay.main(args + ["--policies", three[0], three[2], "--json", str(part)])
+    played = []
+    real = crossplay.play_pair
+    monkeypatch.setattr(crossplay, "play_pair", lambda *a, **k: played.append(1) or real(*a, **k))
+    # scripted_noisy is new to part.json and scripted_lazy is "retrained": the 5 pairs with either
+    # are replayed (two seatings each), the one of neither (onion-first with itself) copied.
+    crossplay.main(args + ["--policies", *three, "--json", str(part), "--rerun", "scripted_lazy"])
+    assert len(played) == 2 * 5
+    assert json.loads(part.read_text()) == json.loads(full.read_text())
+    with pytest.raises(SystemExit):     # other episodes: the cells are not reusable
+        crossplay.main(["--layout", "counter_circuit", "--episodes", "2", "--policies", *three,
+                        "--json", str(part), "--rerun", "scripted_lazy"])
+    with pytest.raises(ValueError, match="another order"):
+        crossplay.reusable_cells(json.loads(full.read_text()), "counter_circuit", three[::-1], 1, 0, [])
+
+
 def test_env_speed_tiny(tmp_path):
     out = tmp_path / "speed.json"
     env_speed.main(["--seconds", "0.05", "--num-envs", "8", "--json", str(out)])
