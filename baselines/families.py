@@ -50,9 +50,10 @@ def _vs_pool(name: str, pool: str, steps: int | dict[str, int], seed: int = 100)
 # most from 15M.
 FCP_STEPS = {"counter_circuit": 5_000_000, "multi_strategy": 15_000_000}
 
-# GAMMA-HA's budget: on counter circuit its return with the VAE's partners was still rising at 5M
-# samples (12-18), so it trains 15M there.
-GAMMA_HA_STEPS = {"counter_circuit": 15_000_000, "multi_strategy": 5_000_000}
+# GAMMA-HA's budget: its return with the VAE's partners was still rising at 5M samples (counter
+# circuit 12-18, multi-strategy 49-53), so it trains 15M (multi-strategy: 93.9 over the training
+# partners and 100.0 with bc_train at 15M, 51.4 and 35.0 at 5M).
+GAMMA_HA_STEPS = {"counter_circuit": 15_000_000, "multi_strategy": 15_000_000}
 
 MEP_SEEDS = (0, 1, 2)
 MEP_STEPS = 4_000_000
