@@ -52,7 +52,9 @@ FCP_STEPS = {"counter_circuit": 5_000_000, "multi_strategy": 15_000_000}
 
 # GAMMA-HA's budget: its return with the VAE's partners was still rising at 5M samples (counter
 # circuit 12-18, multi-strategy 49-53), so it trains 15M (multi-strategy: 93.9 over the training
-# partners and 100.0 with bc_train at 15M, 51.4 and 35.0 at 5M).
+# partners and 100.0 with bc_train at 15M, 51.4 and 35.0 at 5M). On counter circuit, still rising
+# at 15M (57-62), a 30M run ended lower (35 with the VAE's partners; training partners 29.4 -> 23.3,
+# bc_train 35.0 -> 22.5), so it stays 15M.
 GAMMA_HA_STEPS = {"counter_circuit": 15_000_000, "multi_strategy": 15_000_000}
 
 MEP_SEEDS = (0, 1, 2)
