@@ -17,7 +17,11 @@ from typing import Callable
 
 from .ppo import PPOConfig, train
 
-SELFPLAY_SEEDS = (0, 1, 2)
+# Self-play seeds per layout; they are also FCP's partner pool (init/mid/final of each). Multi-
+# strategy has six: with three its FCP scored 27.5 with bc_train and 17 with the human proxy, FCP
+# (Strouse et al. 2021) draws its strength from many seeds, and counter circuit's FCP must stay as
+# it is (it is that layout's expert's warm start).
+SELFPLAY_SEEDS = {"counter_circuit": (0, 1, 2), "multi_strategy": (0, 1, 2, 3, 4, 5)}
 # Multi-Strategy is a smaller kitchen (6x5): its self-play return plateaus sooner.
 SP_STEPS = {"counter_circuit": 8_000_000, "multi_strategy": 5_000_000}
 
@@ -33,7 +37,8 @@ BASE = PPOConfig(num_kitchens=64, batch_size=6400)
 
 def _selfplay(layout: str) -> list[PPOConfig]:
     steps = SP_STEPS.get(layout, 8_000_000)
-    return [replace(BASE, layout=layout, name=f"sp_s{s}", seed=s, total_steps=steps) for s in SELFPLAY_SEEDS]
+    return [replace(BASE, layout=layout, name=f"sp_s{s}", seed=s, total_steps=steps)
+            for s in SELFPLAY_SEEDS.get(layout, (0, 1, 2))]
 
 
 def _vs_pool(name: str, pool: str, steps: int | dict[str, int], seed: int = 100) -> Callable[[str], list[PPOConfig]]:
@@ -131,7 +136,7 @@ FAMILIES: dict[str, Family] = {
                      "(with mixed play), then the best response to their checkpoints", _comedi),
     "mep": Family(f"MEP: {len(MEP_SEEDS)} members with the population-entropy bonus, then the prioritized "
                   "best response to their init/mid/final checkpoints", _mep),
-    "selfplay": Family(f"{len(SELFPLAY_SEEDS)} self-play seeds x 5-8M samples (~7-11 min each)", _selfplay),
+    "selfplay": Family("3 self-play seeds (multi_strategy: 6) x 5-8M samples (~7-11 min each)", _selfplay),
     "fcp": Family("FCP: best response to the self-play seeds' init/mid/final checkpoints",
                   _vs_pool("fcp", "fcp_pool", FCP_STEPS)),
     "ppo_bc": Family("PPO_BC (Carroll et al. 2019): best response to bc_train", _vs_pool("ppo_bc", "bc_train", 4_000_000)),
