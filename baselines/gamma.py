@@ -183,8 +183,8 @@ def evaluate(model: GammaVAE, chunks: gd.Chunks, seed: int = 0, batch: int = 64)
 
 
 def probe(layout: str, chunks_path: str | None = None, seed: int = 0) -> dict[str, dict[str, float]]:
-    """``evaluate`` of each shipped VAE of ``layout`` on held chunks: the human TRAIN chunks where the
-    layout has human games (rebuilt from the shipped games), else a chunk file from ``data``."""
+    """``evaluate`` of each shipped VAE of ``layout`` on one chunk set: the human TRAIN chunks where
+    the layout has human games (cut from the shipped games), else a chunk file made by ``data``."""
     if chunks_path is not None:
         chunks = gd.load_chunks(chunks_path, layout)
     elif layout in HUMAN_LAYOUT_NAMES:
