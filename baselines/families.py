@@ -136,7 +136,8 @@ FAMILIES: dict[str, Family] = {
                      "(with mixed play), then the best response to their checkpoints", _comedi),
     "mep": Family(f"MEP: {len(MEP_SEEDS)} members with the population-entropy bonus, then the prioritized "
                   "best response to their init/mid/final checkpoints", _mep),
-    "selfplay": Family("3 self-play seeds (multi_strategy: 6) x 5-8M samples (~7-11 min each)", _selfplay),
+    "selfplay": Family("self-play seeds (" + ", ".join(f"{lay}: {len(s)}" for lay, s in SELFPLAY_SEEDS.items())
+                       + ") x 5-8M samples (~7-11 min each)", _selfplay),
     "fcp": Family("FCP: best response to the self-play seeds' init/mid/final checkpoints",
                   _vs_pool("fcp", "fcp_pool", FCP_STEPS)),
     "ppo_bc": Family("PPO_BC (Carroll et al. 2019): best response to bc_train", _vs_pool("ppo_bc", "bc_train", 4_000_000)),

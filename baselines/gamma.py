@@ -116,11 +116,14 @@ class GammaVAE(nn.Module):
         h = torch.relu(self.dec_mid(torch.cat([h, z], -1)))
         return self.dec_head(h)
 
+    def chunk_logits(self, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """(B, L, *obs_shape), (B, latent_dim) -> (B * L, 6) logits, one z per chunk."""
+        b, length = obs.shape[:2]
+        return self.logits(obs.reshape(b * length, *self.obs_shape), z.repeat_interleave(length, 0))
+
     def chunk_ce(self, obs: torch.Tensor, actions: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         """Mean per-step action cross-entropy of chunks given one z per chunk."""
-        b, length = actions.shape
-        logits = self.logits(obs.reshape(b * length, *self.obs_shape), z.repeat_interleave(length, 0))
-        return F.cross_entropy(logits, actions.reshape(-1).long())
+        return F.cross_entropy(self.chunk_logits(obs, z), actions.reshape(-1).long())
 
 
 def kl_standard_normal(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
@@ -152,11 +155,9 @@ def posteriors(model: GammaVAE, chunks: gd.Chunks, batch: int = 64) -> tuple[np.
     return np.concatenate(mus), np.concatenate(stds)
 
 
-def policy_entropy(model: GammaVAE, obs: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-    """Mean entropy (nats) of pi(. | obs, z) over the steps of chunks (B, L, ...), one z per chunk."""
-    b, length = obs.shape[:2]
-    flat = obs.reshape(b * length, *model.obs_shape)
-    logp = torch.log_softmax(model.logits(flat, z.repeat_interleave(length, 0)), -1)
+def policy_entropy(logits: torch.Tensor) -> torch.Tensor:
+    """Mean entropy (nats) of the action distributions given by (N, 6) logits."""
+    logp = torch.log_softmax(logits, -1)
     return -(logp.exp() * logp).sum(-1).mean()
 
 
@@ -166,20 +167,18 @@ def evaluate(model: GammaVAE, chunks: gd.Chunks, seed: int = 0, batch: int = 64)
     and the decoded policy's entropy with each (log 6 = 1.79 nats would be a uniform policy: a high
     prior CE with a low prior entropy means a prior z decodes a confident player, just another one)."""
     g = torch.Generator().manual_seed(seed)
-    ce_post = ce_prior = kl = ent_post = ent_prior = 0.0
+    sums = dict.fromkeys(("ce_posterior", "ce_prior", "kl", "entropy_posterior", "entropy_prior"), 0.0)
     for i in range(0, len(chunks), batch):
         idx = np.arange(i, min(i + batch, len(chunks)))
         obs, act = _tensors(chunks, idx)
         mu, logvar = model.encode(obs, act)
-        z_prior = torch.randn(mu.shape, generator=g)
         w = len(idx) / len(chunks)
-        ce_post += w * float(model.chunk_ce(obs, act, mu))
-        ce_prior += w * float(model.chunk_ce(obs, act, z_prior))
-        kl += w * float(kl_standard_normal(mu, logvar))
-        ent_post += w * float(policy_entropy(model, obs, mu))
-        ent_prior += w * float(policy_entropy(model, obs, z_prior))
-    return {"ce_posterior": round(ce_post, 4), "ce_prior": round(ce_prior, 4), "kl": round(kl, 4),
-            "entropy_posterior": round(ent_post, 4), "entropy_prior": round(ent_prior, 4)}
+        sums["kl"] += w * float(kl_standard_normal(mu, logvar))
+        for which, z in (("posterior", mu), ("prior", torch.randn(mu.shape, generator=g))):
+            logits = model.chunk_logits(obs, z)     # one decoder pass gives both figures
+            sums[f"ce_{which}"] += w * float(F.cross_entropy(logits, act.reshape(-1).long()))
+            sums[f"entropy_{which}"] += w * float(policy_entropy(logits))
+    return {k: round(v, 4) for k, v in sums.items()}
 
 
 def probe(layout: str, chunks_path: str | None = None, seed: int = 0) -> dict[str, dict[str, float]]:

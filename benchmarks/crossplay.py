@@ -41,7 +41,7 @@ def reusable_cells(old: dict, layout: str, names: list[str], episodes: int, seed
         raise ValueError(f"--rerun {', '.join(unknown)}: not among the policies of this run")
     kept = [n for n in names if n in old["policies"] and n not in rerun]
     at = {n: old["policies"].index(n) for n in kept}
-    if [n for n in sorted(kept, key=at.get)] != kept:
+    if sorted(kept, key=at.get) != kept:
         raise ValueError("the earlier cross-play lists its policies in another order; seats would differ")
     return {(a, b): (old["mean"][at[a]][at[b]], old["std"][at[a]][at[b]])
             for i, a in enumerate(kept) for b in kept[i:]}
@@ -53,11 +53,14 @@ def crossplay(layout: str, names: list[str], episodes: int, seed: int,
     n, reuse = len(names), reuse or {}
     mean, std = np.zeros((n, n)), np.zeros((n, n))
     pairs = [(i, j) for i in range(n) for j in range(i, n)]
-    for i, j in [(i, j) for i, j in pairs if (names[i], names[j]) in reuse]:
-        cell_mean, cell_std = reuse[names[i], names[j]]
-        mean[i, j] = mean[j, i] = cell_mean
-        std[i, j] = std[j, i] = cell_std
-    todo = [(i, j) for i, j in pairs if (names[i], names[j]) not in reuse]
+    todo = []
+    for i, j in pairs:
+        if (names[i], names[j]) in reuse:
+            cell_mean, cell_std = reuse[names[i], names[j]]
+            mean[i, j] = mean[j, i] = cell_mean
+            std[i, j] = std[j, i] = cell_std
+        else:
+            todo.append((i, j))
     for i, j in tqdm(todo, desc=f"cross-play {layout}", unit="pair"):
         # Two instances even for self-pairs: stateful policies keep memory per seat.
         a0, b1 = registry.load(names[i], layout, seed=seed), registry.load(names[j], layout, seed=seed + 1)
