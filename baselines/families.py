@@ -62,14 +62,21 @@ FCP_STEPS = {"counter_circuit": 5_000_000, "multi_strategy": 15_000_000}
 # bc_train 35.0 -> 22.5), so it stays 15M.
 GAMMA_HA_STEPS = {"counter_circuit": 15_000_000, "multi_strategy": 15_000_000}
 
-MEP_SEEDS = (0, 1, 2)
+# Members per layout. Multi-strategy has six, not three: FCP there gained most from a pool of six
+# self-play seeds instead of three, and one of the first three members learnt nothing (mep_s2 ends
+# at a self-play return of 0). On counter circuit members 3-5 were trained too and all three
+# learnt nothing (self-play return 0 throughout; a likely cause, not measured: the bonus is against
+# earlier members that already cook, so it pays a newcomer for the actions they do not take), so
+# that layout keeps three. New
+# members are not training partners (the manifest lists counter circuit's members 0-2).
+MEP_SEEDS = {"counter_circuit": (0, 1, 2), "multi_strategy": (0, 1, 2, 3, 4, 5)}
 MEP_STEPS = 4_000_000
 
 
 def _mep_population(layout: str) -> list[PPOConfig]:
     # Members are trained in order: each one's entropy bonus is against those before it.
     return [replace(BASE, layout=layout, name=f"mep_s{s}", seed=200 + s, total_steps=MEP_STEPS,
-                    entropy_pool="mep_members", entropy_alpha=0.01) for s in MEP_SEEDS]
+                    entropy_pool="mep_members", entropy_alpha=0.01) for s in MEP_SEEDS.get(layout, (0, 1, 2))]
 
 
 # The best response's budget: at 5M samples its return with the pool was still climbing (counter
@@ -134,7 +141,8 @@ FAMILIES: dict[str, Family] = {
                        _vs_pool("gamma_ha", "gamma_vae_ha", GAMMA_HA_STEPS, seed=601)),
     "comedi": Family(f"CoMeDi-style: {len(COMEDI_SEEDS)} members minimising cross-play with earlier ones "
                      "(with mixed play), then the best response to their checkpoints", _comedi),
-    "mep": Family(f"MEP: {len(MEP_SEEDS)} members with the population-entropy bonus, then the prioritized "
+    "mep": Family("MEP: members (" + ", ".join(f"{lay}: {len(s)}" for lay, s in MEP_SEEDS.items())
+                  + ") with the population-entropy bonus, then the prioritized "
                   "best response to their init/mid/final checkpoints", _mep),
     "selfplay": Family("self-play seeds (" + ", ".join(f"{lay}: {len(s)}" for lay, s in SELFPLAY_SEEDS.items())
                        + ") x 5-8M samples (~7-11 min each)", _selfplay),
