@@ -3,7 +3,11 @@
 Stage 1 trains population members by self-play with a population-entropy bonus: at each step
 the learner's reward gains ``alpha * -log pi_bar(a|s)``, where ``pi_bar`` averages the action
 distributions of the learner and of the members trained before it (members are trained one
-after another, each pushed away from the conventions already in the population).
+after another, each pushed away from the conventions already in the population). With ``ramp``
+the weight is ``alpha * (1 - shaped_coef)`` instead: 0 while the shaped reward teaches the game,
+``alpha`` once shaping has annealed out. Trained from the start, the bonus is against earlier
+members that already cook, and a newcomer is paid for every action they do not take before it
+has found a soup (MEP proper trains its members together, so early on the bonus is level).
 Stage 2 trains the best response against all members' init / mid / final checkpoints with
 prioritized sampling: a partner is drawn with probability proportional to
 ``rank(1 / return) ** beta``, so the partners it scores worst with come up most.
@@ -24,10 +28,11 @@ from .populations import PopulationPartner
 class PopulationEntropyBonus(VecEnvWrapper):
     """Adds the MEP population-entropy bonus to a self-play VecEnv's rewards."""
 
-    def __init__(self, venv, members: Sequence[NeuralPolicy], alpha: float):
+    def __init__(self, venv, members: Sequence[NeuralPolicy], alpha: float, ramp: bool = False):
         super().__init__(venv)
         self.members = list(members)
         self.alpha = float(alpha)
+        self.ramp = bool(ramp)
         self.learner = None          # the SB3 policy being trained; set by the training script
         self._obs: np.ndarray | None = None
         self._actions: np.ndarray | None = None
@@ -59,7 +64,13 @@ class PopulationEntropyBonus(VecEnvWrapper):
         bonus = -np.log(np.clip(taken, 1e-8, 1.0))
         self.last_bonus = float(bonus.mean())
         self._obs = obs
-        return obs, rewards + self.alpha * bonus.astype(np.float32), dones, infos
+        return obs, rewards + self.weight() * bonus.astype(np.float32), dones, infos
+
+    def weight(self) -> float:
+        """The bonus coefficient now: ``alpha``, or with ``ramp`` ``alpha * (1 - shaped_coef)``."""
+        if not self.ramp:
+            return self.alpha
+        return self.alpha * (1.0 - float(self.venv.get_attr("shaped_coef")[0]))
 
 
 class PrioritizedPartner(PopulationPartner):

@@ -50,6 +50,9 @@ class PPOConfig:
     partners: str = ""                 # population name; empty = self-play
     entropy_pool: str = ""             # MEP stage 1: population whose mean policy the bonus is against
     entropy_alpha: float = 0.01        # MEP population-entropy coefficient
+    # MEP stage 1: the bonus weight rises 0 -> entropy_alpha as the shaped reward anneals out, so a
+    # member learns to cook before it is paid to differ from the members that already do.
+    entropy_ramp: bool = False
     prioritized_beta: float = 0.0      # MEP stage 2: > 0 samples partners by rank(1/return)**beta
     xp_min_pool: str = ""              # CoMeDi: earlier members whose cross-play score is minimised
     xp_coef: float = 0.5               # CoMeDi cross-play penalty weight
@@ -200,7 +203,7 @@ def make_env(cfg: PPOConfig):
         if cfg.entropy_pool:
             from .mep import PopulationEntropyBonus
             members = pool_members(cfg.entropy_pool, cfg.layout, before=cfg.name)
-            return PopulationEntropyBonus(env, members, cfg.entropy_alpha)
+            return PopulationEntropyBonus(env, members, cfg.entropy_alpha, ramp=cfg.entropy_ramp)
         return env
     if cfg.partners in ("gamma_vae", "gamma_vae_ha"):   # GAMMA: partners sampled from the generative model
         from .gamma import load_gamma_partner

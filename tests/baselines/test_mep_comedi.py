@@ -39,6 +39,20 @@ def test_entropy_bonus_is_minus_log_of_the_population_mean():
     np.testing.assert_allclose(rewards, -np.log(0.26), rtol=1e-5)
 
 
+def test_ramped_entropy_bonus_grows_as_the_shaping_anneals_out():
+    members = [_Fixed(4, 0.5), _Fixed(0, 0.9)]
+    env = PopulationEntropyBonus(SelfPlayVecEnv(2, horizon=10, shaped_coef=1.0), members, alpha=1.0, ramp=True)
+    env.reset()
+    _, rewards, _, _ = env.step(np.full(4, 4))   # STAY gets no shaped reward: the bonus alone
+    np.testing.assert_allclose(rewards, 0.0, atol=1e-7)   # full shaping: no bonus yet
+    env.set_attr("shaped_coef", 0.25)
+    _, rewards, _, _ = env.step(np.full(4, 4))
+    np.testing.assert_allclose(rewards, 0.75 * -np.log(0.26), rtol=1e-5)
+    env.set_attr("shaped_coef", 0.0)
+    _, rewards, _, _ = env.step(np.full(4, 4))
+    np.testing.assert_allclose(rewards, -np.log(0.26), rtol=1e-5)
+
+
 def test_prioritized_sampling_favours_the_partner_scored_worst_with():
     pop = PrioritizedPartner([_Fixed(0), _Fixed(1), _Fixed(2)], num_kitchens=3, seed=0, beta=3.0)
     pop.assignment[:] = [0, 1, 2]
