@@ -22,6 +22,7 @@ from .ppo import PPOConfig, train
 # (Strouse et al. 2021) draws its strength from many seeds, and counter circuit's FCP must stay as
 # it is (it is that layout's expert's warm start).
 SELFPLAY_SEEDS = {"counter_circuit": (0, 1, 2), "multi_strategy": (0, 1, 2, 3, 4, 5)}
+DEFAULT_SEEDS = (0, 1, 2)              # seeds of a layout missing from a per-layout seed table
 # Multi-Strategy is a smaller kitchen (6x5): its self-play return plateaus sooner.
 SP_STEPS = {"counter_circuit": 8_000_000, "multi_strategy": 5_000_000}
 
@@ -38,7 +39,7 @@ BASE = PPOConfig(num_kitchens=64, batch_size=6400)
 def _selfplay(layout: str) -> list[PPOConfig]:
     steps = SP_STEPS.get(layout, 8_000_000)
     return [replace(BASE, layout=layout, name=f"sp_s{s}", seed=s, total_steps=steps)
-            for s in SELFPLAY_SEEDS.get(layout, (0, 1, 2))]
+            for s in SELFPLAY_SEEDS.get(layout, DEFAULT_SEEDS)]
 
 
 def _vs_pool(name: str, pool: str, steps: int | dict[str, int], seed: int = 100) -> Callable[[str], list[PPOConfig]]:
@@ -67,8 +68,8 @@ GAMMA_HA_STEPS = {"counter_circuit": 15_000_000, "multi_strategy": 15_000_000}
 # at a self-play return of 0). On counter circuit members 3-5 were trained too and all three
 # learnt nothing (self-play return 0 throughout; without the bonus member 3's seed and budget reach
 # 79 in self-play: the bonus is against earlier members that already cook, so it pays a newcomer for
-# the actions they do not take; README), so that layout keeps three. New
-# members are not training partners (the manifest lists counter circuit's members 0-2).
+# the actions they do not take; README), so that layout keeps three. New members are not training
+# partners (the manifest lists counter circuit's members 0-2).
 MEP_SEEDS = {"counter_circuit": (0, 1, 2), "multi_strategy": (0, 1, 2, 3, 4, 5)}
 MEP_STEPS = 4_000_000
 
@@ -76,7 +77,7 @@ MEP_STEPS = 4_000_000
 def _mep_population(layout: str) -> list[PPOConfig]:
     # Members are trained in order: each one's entropy bonus is against those before it.
     return [replace(BASE, layout=layout, name=f"mep_s{s}", seed=200 + s, total_steps=MEP_STEPS,
-                    entropy_pool="mep_members", entropy_alpha=0.01) for s in MEP_SEEDS.get(layout, (0, 1, 2))]
+                    entropy_pool="mep_members", entropy_alpha=0.01) for s in MEP_SEEDS.get(layout, DEFAULT_SEEDS)]
 
 
 # The best response's budget: at 5M samples its return with the pool was still climbing (counter
@@ -131,6 +132,11 @@ def _expert(layout: str) -> list[PPOConfig]:
                     snapshots=(1.0,))]
 
 
+def _counts(seeds: dict[str, tuple[int, ...]]) -> str:
+    """'counter_circuit: 3, multi_strategy: 6' for a per-layout seed table (family descriptions)."""
+    return ", ".join(f"{layout}: {len(s)}" for layout, s in seeds.items())
+
+
 FAMILIES: dict[str, Family] = {
     "gamma": Family("GAMMA (Liang et al. 2024): best response to partners sampled from the population VAE "
                     "(z ~ N(0, I)); needs python -m baselines.gamma data / train first",
@@ -141,11 +147,9 @@ FAMILIES: dict[str, Family] = {
                        _vs_pool("gamma_ha", "gamma_vae_ha", GAMMA_HA_STEPS, seed=601)),
     "comedi": Family(f"CoMeDi-style: {len(COMEDI_SEEDS)} members minimising cross-play with earlier ones "
                      "(with mixed play), then the best response to their checkpoints", _comedi),
-    "mep": Family("MEP: members (" + ", ".join(f"{lay}: {len(s)}" for lay, s in MEP_SEEDS.items())
-                  + ") with the population-entropy bonus, then the prioritized "
+    "mep": Family(f"MEP: members ({_counts(MEP_SEEDS)}) with the population-entropy bonus, then the prioritized "
                   "best response to their init/mid/final checkpoints", _mep),
-    "selfplay": Family("self-play seeds (" + ", ".join(f"{lay}: {len(s)}" for lay, s in SELFPLAY_SEEDS.items())
-                       + ") x 5-8M samples (~7-11 min each)", _selfplay),
+    "selfplay": Family(f"self-play seeds ({_counts(SELFPLAY_SEEDS)}) x 5-8M samples (~7-11 min each)", _selfplay),
     "fcp": Family("FCP: best response to the self-play seeds' init/mid/final checkpoints",
                   _vs_pool("fcp", "fcp_pool", FCP_STEPS)),
     "ppo_bc": Family("PPO_BC (Carroll et al. 2019): best response to bc_train", _vs_pool("ppo_bc", "bc_train", 4_000_000)),
