@@ -53,6 +53,10 @@ class PPOConfig:
     # MEP stage 1: the bonus weight rises 0 -> entropy_alpha as the shaped reward anneals out, so a
     # member learns to cook before it is paid to differ from the members that already do.
     entropy_ramp: bool = False
+    # MEP stage 1 trained jointly (baselines.mep_joint): the members, this one included, that learn
+    # together in rounds of round_steps samples, each rewarded against all members' current policies.
+    entropy_peers: tuple[str, ...] = ()
+    round_steps: int = 500_000
     prioritized_beta: float = 0.0      # MEP stage 2: > 0 samples partners by rank(1/return)**beta
     xp_min_pool: str = ""              # CoMeDi: earlier members whose cross-play score is minimised
     xp_coef: float = 0.5               # CoMeDi cross-play penalty weight
@@ -77,8 +81,11 @@ class PPOConfig:
     kind: str = "ppo"
 
 
-def export_actor(model: PPO, cfg: PPOConfig, tag: str, stats: dict) -> Path:
-    """Copy the SB3 policy's actor (flatten -> policy MLP -> action head) into a shippable MlpActor."""
+def export_actor(model: PPO, cfg: PPOConfig, tag: str, stats: dict, stem: Path | None = None) -> Path:
+    """Copy the SB3 policy's actor (flatten -> policy MLP -> action head) into a shippable MlpActor.
+
+    ``stem``: write there instead of the shipped checkpoints (a joint MEP member's round snapshot).
+    """
     obs_shape = tuple(model.observation_space.shape)
     actor = MlpActor(int(np.prod(obs_shape)), cfg.hidden, activation="tanh")
     with torch.no_grad():
@@ -89,7 +96,7 @@ def export_actor(model: PPO, cfg: PPOConfig, tag: str, stats: dict) -> Path:
     meta = ActorMeta(name=name, layout=cfg.layout, obs_type="lossless", obs_shape=obs_shape, hidden=cfg.hidden,
                      activation="tanh", kind=cfg.kind, command=command_line(cfg),
                      config=asdict(cfg), stats=stats)
-    stem = CHECKPOINTS / cfg.layout / name
+    stem = CHECKPOINTS / cfg.layout / name if stem is None else stem
     save_actor(actor, meta, stem)
     return stem
 
@@ -191,7 +198,8 @@ class Progress(BaseCallback):
         self.bar.close()
 
 
-def make_env(cfg: PPOConfig):
+def make_env(cfg: PPOConfig, entropy_members: list | None = None):
+    """The training VecEnv of ``cfg``; ``entropy_members``: a joint MEP member's peers this round."""
     from .populations import load_population_partner, pool_members
     if cfg.xp_min_pool:
         from .comedi import CrossPlayMinVecEnv
@@ -200,9 +208,14 @@ def make_env(cfg: PPOConfig):
                                   xp_coef=cfg.xp_coef, seed=cfg.seed)
     if not cfg.partners:
         env = SelfPlayVecEnv(cfg.num_kitchens, layout=cfg.layout, horizon=cfg.horizon)
-        if cfg.entropy_pool:
+        if cfg.entropy_pool or cfg.entropy_peers:
             from .mep import PopulationEntropyBonus
-            members = pool_members(cfg.entropy_pool, cfg.layout, before=cfg.name)
+            if cfg.entropy_peers:
+                if entropy_members is None:
+                    raise ValueError("a joint MEP member (--entropy-peers) trains through baselines.mep_joint")
+                members = entropy_members
+            else:
+                members = pool_members(cfg.entropy_pool, cfg.layout, before=cfg.name)
             return PopulationEntropyBonus(env, members, cfg.entropy_alpha, ramp=cfg.entropy_ramp)
         return env
     if cfg.partners in ("gamma_vae", "gamma_vae_ha"):   # GAMMA: partners sampled from the generative model
@@ -217,12 +230,25 @@ def make_env(cfg: PPOConfig):
     return PartnerVecEnv(cfg.num_kitchens, partner=partner, layout=cfg.layout, horizon=cfg.horizon)
 
 
-def train(cfg: PPOConfig) -> Path:
+def train(cfg: PPOConfig, until: int | None = None, entropy_members: list | None = None,
+          current: Path | None = None, workers: int = 1) -> Path:
+    """Train (or resume) ``cfg`` and export its final actor.
+
+    A joint MEP member (``entropy_peers``) trains its whole population (``baselines.mep_joint``,
+    ``workers`` processes), which calls back here one member and round at a time: ``until`` stops
+    at that many samples, ``entropy_members`` are the peers, and the actor is written to ``current``.
+    """
+    if cfg.entropy_pool and cfg.entropy_peers:
+        raise ValueError("--entropy-pool (members trained in order) and --entropy-peers (trained jointly) "
+                         "exclude each other")
+    if cfg.entropy_peers and until is None:
+        from .mep_joint import train_jointly
+        return train_jointly(cfg, workers=workers)
     torch.set_num_threads(cfg.torch_threads)
     run_dir = RUNS / cfg.layout / cfg.name
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "config.json").write_text(json.dumps(asdict(cfg), indent=1))
-    env = make_env(cfg)
+    env = make_env(cfg, entropy_members)
     done: set[str] = set()
     if (run_dir / "model.zip").exists() and (run_dir / "state.json").exists():
         state = json.loads((run_dir / "state.json").read_text())
@@ -240,19 +266,29 @@ def train(cfg: PPOConfig) -> Path:
         env.set_learner(model.policy)
     callback = Progress(cfg, run_dir, done)
     callback.init_callback(model)   # so saving works even when nothing is left to train
-    remaining = cfg.total_steps - model.num_timesteps
+    target = cfg.total_steps if until is None else min(until, cfg.total_steps)
+    remaining = target - model.num_timesteps
     if remaining > 0:
         model.learn(remaining, callback=callback, reset_num_timesteps=False)
     callback.save()
+    if model.num_timesteps < cfg.total_steps:
+        return _export_current(model, cfg, current) if current is not None else run_dir
     if (run_dir / "progress.csv").exists():
         # The learning curve ships beside the checkpoint: runs/ is scratch space, not shipped.
         curves = CHECKPOINTS / cfg.layout / "curves"
         curves.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(run_dir / "progress.csv", curves / f"{cfg.name}.csv")
         plot_curve(run_dir / "progress.csv", curves / f"{cfg.name}.png", cfg.name)
-    return export_actor(model, cfg, "final", {"timesteps": model.num_timesteps,
+    stem = export_actor(model, cfg, "final", {"timesteps": model.num_timesteps,
                                               "mean_return": final_return(run_dir / "progress.csv"),
                                               "wall_s": wall_seconds(run_dir / "progress.csv")})
+    if current is not None:
+        _export_current(model, cfg, current)   # last: its existence marks the round (and run) done
+    return stem
+
+
+def _export_current(model: PPO, cfg: PPOConfig, stem: Path) -> Path:
+    return export_actor(model, cfg, "current", {"timesteps": model.num_timesteps}, stem=stem)
 
 
 def final_return(csv_path: Path) -> float | None:
@@ -298,8 +334,13 @@ def parse_args(argv: list[str] | None = None) -> PPOConfig:
 
 
 def main(argv: list[str] | None = None) -> int:
-    cfg = parse_args(argv)
-    stem = train(cfg)
+    argv = sys.argv[1:] if argv is None else list(argv)
+    # Not a config field: how many processes train a joint MEP population's members of a round.
+    extra = argparse.ArgumentParser(add_help=False)
+    extra.add_argument("--workers", type=int, default=1)
+    known, rest = extra.parse_known_args(argv)
+    cfg = parse_args(rest)
+    stem = train(cfg, workers=known.workers)
     print(f"exported {stem}")
     return 0
 

@@ -110,3 +110,51 @@ def test_a_member_trains_against_the_members_before_it_only():
     first = make_env(PPOConfig(layout="counter_circuit", name="comedi_s0", xp_min_pool="comedi_members",
                                num_kitchens=8))
     assert first.partner is None and first.n_xp == first.n_mp == 0   # member 0: plain self-play
+
+
+def test_joint_mep_members_learn_together_against_each_others_last_round(tmp_path, monkeypatch):
+    """MEP trained jointly: each round a member's bonus is against its peers' snapshots of the round
+    before, every member's command rebuilds the whole population, and a rerun trains nothing."""
+    import json
+    from dataclasses import replace
+
+    import torch
+
+    from baselines import mep_joint, ppo
+    from baselines.neural import load_actor
+    monkeypatch.setattr(ppo, "CHECKPOINTS", tmp_path / "checkpoints")
+    monkeypatch.chdir(tmp_path)
+    cfg = ppo.PPOConfig(name="mepj_s1", seed=7, total_steps=240, round_steps=80, num_kitchens=2, n_steps=20,
+                        batch_size=40, hidden=(16,), snapshots=(1.0,), checkpoint_every=10**9,
+                        entropy_peers=("mepj_s0", "mepj_s1"))
+    assert [(m.name, m.seed) for m in mep_joint.group(cfg)] == [("mepj_s0", 6), ("mepj_s1", 7)]
+    seen: list[tuple[str, list[float]]] = []          # (member, its peers' first-layer weight sums)
+    real_make_env = ppo.make_env
+
+    def spy(c, entropy_members=None):
+        seen.append((c.name, [float(next(m.actor.parameters()).detach().sum()) for m in entropy_members]))
+        return real_make_env(c, entropy_members)
+    monkeypatch.setattr(ppo, "make_env", spy)
+    stem = ppo.train(cfg)
+    assert stem == tmp_path / "checkpoints" / "counter_circuit" / "mepj_s1"
+    # Init pass (no peers) and then three rounds per member, in order.
+    assert [name for name, _ in seen] == ["mepj_s0", "mepj_s1"] * 4
+    assert all(w == [] for _, w in seen[:2])
+    for i, (name, w) in enumerate(seen[2:]):
+        r = i // 2
+        other = "mepj_s1" if name == "mepj_s0" else "mepj_s0"
+        actor, _ = load_actor(tmp_path / "runs" / "counter_circuit" / other / f"peer_{r}")
+        assert w == [float(next(actor.parameters()).sum())]    # the peer as it was after round r - 1
+    snapshots = [load_actor(tmp_path / "runs" / "counter_circuit" / "mepj_s0" / f"peer_{r}")[0] for r in range(4)]
+    assert not torch.equal(snapshots[0].head.weight, snapshots[3].head.weight)    # it learnt between rounds
+    for name in ("mepj_s0", "mepj_s1"):
+        meta = json.loads((tmp_path / "checkpoints" / "counter_circuit" / f"{name}.json").read_text())
+        assert meta["stats"]["timesteps"] >= 240 and "--entropy-peers mepj_s0 mepj_s1" in meta["command"]
+        assert meta["config"]["entropy_peers"] == ["mepj_s0", "mepj_s1"]
+    seen.clear()
+    ppo.train(mep_joint.group(cfg)[0])          # member 0's command: the population is trained already
+    assert seen == []
+    with pytest.raises(ValueError, match="must include the member itself"):
+        mep_joint.group(replace(cfg, name="mepj_s2"))
+    with pytest.raises(ValueError, match="trains through baselines.mep_joint"):
+        real_make_env(cfg)
