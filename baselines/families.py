@@ -80,15 +80,31 @@ def _mep_population(layout: str) -> list[PPOConfig]:
                     entropy_pool="mep_members", entropy_alpha=0.01) for s in MEP_SEEDS.get(layout, DEFAULT_SEEDS)]
 
 
+# Members trained jointly from scratch (baselines.mep_joint), as MEP proper does: early on every
+# member is near uniform, so the bonus is level until conventions exist. On counter circuit all four
+# learn (self-play 97-156), where members trained in order lost four of six; a best response to
+# their checkpoints alone (15M samples) scored 78.8 over the training partners and 70.0 with bc_train
+# against the shipped one's 83.3 / 67.5 (it lost on MEP's members trained in order, which are
+# training partners: 89.2 -> 75.8), so it is not shipped and the best response stays on mep_pool.
+MEP_JOINT_SEEDS = {"counter_circuit": (0, 1, 2, 3)}
+MEP_JOINT_ROUND_STEPS = 500_000
+
+
+def _mep_joint_population(layout: str) -> list[PPOConfig]:
+    names = tuple(f"mep_joint_s{k}" for k in MEP_JOINT_SEEDS.get(layout, ()))
+    return [replace(BASE, layout=layout, name=n, seed=210 + k, total_steps=MEP_STEPS, entropy_peers=names,
+                    round_steps=MEP_JOINT_ROUND_STEPS, entropy_alpha=0.01) for k, n in enumerate(names)]
+
+
 # The best response's budget: at 5M samples its return with the pool was still climbing (counter
 # circuit 48, multi-strategy 26-44); at 15M (30 min on one core) it is 84 and 89.
 MEP_BR_STEPS = 15_000_000
 
 
 def _mep(layout: str) -> list[PPOConfig]:
-    return _mep_population(layout) + [replace(BASE, layout=layout, name="mep", seed=300, partners="mep_pool",
-                                              prioritized_beta=3.0, total_steps=MEP_BR_STEPS,
-                                              snapshots=(1.0,))]
+    return _mep_population(layout) + _mep_joint_population(layout) + [
+        replace(BASE, layout=layout, name="mep", seed=300, partners="mep_pool", prioritized_beta=3.0,
+                total_steps=MEP_BR_STEPS, snapshots=(1.0,))]
 
 
 # Member k's warm start. Trained from scratch, the cross-play penalty (-0.5 x team reward with a
@@ -100,9 +116,11 @@ def _mep(layout: str) -> list[PPOConfig]:
 # 4 start at the other self-play seeds' final policies, competent conventions that score about 0
 # with member 0 (the self-play cross-play matrix), so the cross-play term starts satisfied and the
 # mixed-play kitchens teach them to finish what the earlier members started. Needs the self-play
-# family.
-COMEDI_WARM_STARTS = ("", "comedi_s0", "comedi_s0", "sp_s1", "sp_s2")
-COMEDI_SEEDS = tuple(range(len(COMEDI_WARM_STARTS)))
+# family. Multi-strategy has six self-play seeds, and its five members scored 0 with bc_train: members
+# 5-7 start at the other three (every seed, none picked), more conventions for the best response.
+_COMEDI_FIRST_FIVE = ("", "comedi_s0", "comedi_s0", "sp_s1", "sp_s2")
+COMEDI_WARM_STARTS = {"counter_circuit": _COMEDI_FIRST_FIVE,
+                      "multi_strategy": _COMEDI_FIRST_FIVE + ("sp_s3", "sp_s4", "sp_s5")}
 # The best response samples the members it does worst with (MEP's prioritization) for MEP's 15M
 # samples: sampling the pool uniformly for 5M, its return with the pool plateaued at 30-35 on
 # counter circuit from 3M on; prioritized it reaches 102 at 15M.
@@ -111,8 +129,8 @@ COMEDI_BR_STEPS = 15_000_000
 
 def _comedi(layout: str) -> list[PPOConfig]:
     members = [replace(BASE, layout=layout, name=f"comedi_s{s}", seed=400 + s, total_steps=4_000_000,
-                       xp_min_pool="comedi_members", xp_coef=0.5, init_from=COMEDI_WARM_STARTS[s])
-               for s in COMEDI_SEEDS]
+                       xp_min_pool="comedi_members", xp_coef=0.5, init_from=start)
+               for s, start in enumerate(COMEDI_WARM_STARTS.get(layout, _COMEDI_FIRST_FIVE))]
     return members + [replace(BASE, layout=layout, name="comedi", seed=500, partners="comedi_pool",
                               prioritized_beta=3.0, total_steps=COMEDI_BR_STEPS, snapshots=(1.0,))]
 
@@ -145,10 +163,11 @@ FAMILIES: dict[str, Family] = {
                        "bc_train's), z from their posteriors; needs baselines.gamma train --ha first (multi_strategy: "
                        "with --ha-stand-ins bc_train)",
                        _vs_pool("gamma_ha", "gamma_vae_ha", GAMMA_HA_STEPS, seed=601)),
-    "comedi": Family(f"CoMeDi-style: {len(COMEDI_SEEDS)} members minimising cross-play with earlier ones "
+    "comedi": Family(f"CoMeDi-style: members ({_counts(COMEDI_WARM_STARTS)}) minimising cross-play with earlier ones "
                      "(with mixed play), then the best response to their checkpoints", _comedi),
-    "mep": Family(f"MEP: members ({_counts(MEP_SEEDS)}) with the population-entropy bonus, then the prioritized "
-                  "best response to their init/mid/final checkpoints", _mep),
+    "mep": Family(f"MEP: members ({_counts(MEP_SEEDS)}) with the population-entropy bonus, trained in order, and "
+                  f"members trained jointly ({_counts(MEP_JOINT_SEEDS)}); then the prioritized best response to the "
+                  "init/mid/final checkpoints of those trained in order", _mep),
     "selfplay": Family(f"self-play seeds ({_counts(SELFPLAY_SEEDS)}) x 5-8M samples (~7-11 min each)", _selfplay),
     "fcp": Family("FCP: best response to the self-play seeds' init/mid/final checkpoints",
                   _vs_pool("fcp", "fcp_pool", FCP_STEPS)),
@@ -165,6 +184,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--layout", default="counter_circuit")
     parser.add_argument("--only", nargs="+", default=None, metavar="NAME",
                         help="train only these runs of the family (the others must be shipped already)")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="processes for the members of a round of a jointly trained MEP population")
     args = parser.parse_args(argv)
     configs = FAMILIES[args.family].configs(args.layout)
     if args.only:
@@ -175,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
         configs = [c for c in configs if c.name in args.only]
     for cfg in configs:
         print(f"== {args.family}: {cfg.layout}/{cfg.name}")
-        train(cfg)
+        train(cfg, workers=args.workers)
     return 0
 
 

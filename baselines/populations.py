@@ -107,6 +107,11 @@ def _mep_joint_pool(names: list[str], layout: str) -> list[str]:
     return sorted(n for n in names if n.startswith("mep_joint_s"))
 
 
+def _mep_all_pool(names: list[str], layout: str) -> list[str]:
+    # Both MEP populations, trained in order and jointly, at init, mid and final.
+    return _mep_pool(names, layout) + _mep_joint_pool(names, layout)
+
+
 def _comedi_members(names: list[str], layout: str) -> list[str]:
     return sorted(n for n in names if n.startswith("comedi_s") and n[8:].isdigit())
 
@@ -121,6 +126,7 @@ POOLS: dict[str, Pool] = {
     "mep_members": Pool("MEP members' final checkpoints (stage 1 entropy bonus)", _mep_members),
     "mep_pool": Pool("MEP members at init, mid and final (stage 2 partners)", _mep_pool),
     "mep_joint_pool": Pool("jointly trained MEP members at init, mid and final (stage 2 partners)", _mep_joint_pool),
+    "mep_all_pool": Pool("MEP members trained in order and jointly, at init, mid and final", _mep_all_pool),
     "fcp_pool": Pool("self-play seeds at init, mid and final checkpoints", _fcp_pool),
     "bc_train": Pool("the BC policy of the train split of the human data", lambda names, layout: ["bc_train"]),
     "training_population": Pool("the whole training population of the manifest", _training_population),

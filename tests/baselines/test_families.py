@@ -32,10 +32,31 @@ def test_comedi_members_after_the_first_start_competent():
     assert cfgs[-1].partners == "comedi_pool" and cfgs[-1].snapshots == (1.0,)
 
 
+def test_multi_strategy_comedi_members_start_at_every_self_play_seed():
+    from baselines.families import SELFPLAY_SEEDS
+    members = [c for c in FAMILIES["comedi"].configs("multi_strategy") if c.xp_min_pool]
+    starts = {c.init_from for c in members if c.init_from.startswith("sp_s")}
+    assert starts == {f"sp_s{s}" for s in SELFPLAY_SEEDS["multi_strategy"] if s > 0}
+    assert [c.seed for c in members] == [400 + k for k in range(len(members))]
+
+
+def test_jointly_trained_mep_members_each_rebuild_the_whole_population():
+    """Any member's recorded command trains the population: each member's config, grouped, gives
+    back exactly the family's member configs."""
+    from baselines.mep_joint import group
+    cfgs = FAMILIES["mep"].configs("counter_circuit")
+    joint = [c for c in cfgs if c.entropy_peers]
+    assert len(joint) >= 3 and all(c.entropy_pool == "" for c in joint)
+    for c in joint:
+        assert group(c) == joint
+    assert cfgs[-1].name == "mep" and cfgs.index(joint[-1]) < len(cfgs) - 1
+    assert not any(c.entropy_peers for c in FAMILIES["mep"].configs("multi_strategy"))
+
+
 def test_families_only_trains_the_named_runs(monkeypatch):
     from baselines import families
     trained = []
-    monkeypatch.setattr(families, "train", lambda cfg: trained.append(cfg.name))
+    monkeypatch.setattr(families, "train", lambda cfg, workers=1: trained.append(cfg.name))
     assert families.main(["comedi", "--layout", "multi_strategy", "--only", "comedi_s4", "comedi"]) == 0
     assert trained == ["comedi_s4", "comedi"]                  # the family's order, not the flag's
     with pytest.raises(SystemExit):
