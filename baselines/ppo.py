@@ -327,20 +327,23 @@ def plot_curve(csv_path: Path, png: Path, title: str) -> None:
     plt.close(fig)
 
 
-def parse_args(argv: list[str] | None = None) -> PPOConfig:
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     config_cli.add_flags(parser, PPOConfig)
-    return config_cli.from_args(PPOConfig, parser.parse_args(argv))
+    return parser
+
+
+def parse_args(argv: list[str] | None = None) -> PPOConfig:
+    return config_cli.from_args(PPOConfig, _parser().parse_args(argv))
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = _parser()
     # Not a config field: how many processes train a joint MEP population's members of a round.
-    extra = argparse.ArgumentParser(add_help=False)
-    extra.add_argument("--workers", type=int, default=1)
-    known, rest = extra.parse_known_args(argv)
-    cfg = parse_args(rest)
-    stem = train(cfg, workers=known.workers)
+    parser.add_argument("--workers", type=int, default=1,
+                        help="processes for the members of a round of a jointly trained MEP population")
+    args = parser.parse_args(argv)
+    stem = train(config_cli.from_args(PPOConfig, args), workers=args.workers)
     print(f"exported {stem}")
     return 0
 
