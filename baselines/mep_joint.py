@@ -25,9 +25,10 @@ from dataclasses import replace
 from multiprocessing import get_context
 from pathlib import Path
 
+from . import ppo
 from .neural import NeuralPolicy, load_actor
 from .populations import member_index
-from .ppo import RUNS, PPOConfig, train
+from .ppo import PPOConfig
 
 
 def group(cfg: PPOConfig) -> list[PPOConfig]:
@@ -48,7 +49,7 @@ def rounds(cfg: PPOConfig) -> int:
 
 def peer_stem(cfg: PPOConfig, r: int) -> Path:
     """Where a member's policy at the start of round ``r`` is kept for its peers to read."""
-    return RUNS / cfg.layout / cfg.name / f"peer_{r}"
+    return ppo.RUNS / cfg.layout / cfg.name / f"peer_{r}"
 
 
 def peers_at(cfg: PPOConfig, r: int) -> list[NeuralPolicy]:
@@ -61,20 +62,18 @@ def peers_at(cfg: PPOConfig, r: int) -> list[NeuralPolicy]:
     return out
 
 
-def _train_round(cfg: PPOConfig, r: int) -> str:
+def _train_round(cfg: PPOConfig, r: int) -> None:
     """Member ``cfg`` through round ``r`` (r = -1: just its init policy); writes ``peer_{r + 1}``."""
-    until = 0 if r < 0 else min((r + 1) * cfg.round_steps, cfg.total_steps)
     if peer_stem(cfg, r + 1).with_suffix(".json").exists():
-        return cfg.name                                 # finished before an interruption
+        return                                          # finished before an interruption
+    until = 0 if r < 0 else min((r + 1) * cfg.round_steps, cfg.total_steps)
     peers = [] if r < 0 else peers_at(cfg, r)
-    train(cfg, until=until, entropy_members=peers, current=peer_stem(cfg, r + 1))
-    return cfg.name
+    ppo.train(cfg, until=until, entropy_members=peers, current=peer_stem(cfg, r + 1))
 
 
 def train_jointly(cfg: PPOConfig, workers: int = 1) -> Path:
     """Train the whole population of ``cfg`` round by round; returns ``cfg``'s exported checkpoint."""
     from tqdm import tqdm
-    from . import ppo
     members = group(cfg)
     steps = tqdm(range(-1, rounds(cfg)), desc=f"{cfg.layout}/{cfg.entropy_peers[0]}.. rounds", unit="round")
     if workers <= 1:

@@ -112,7 +112,7 @@ def test_a_member_trains_against_the_members_before_it_only():
     assert first.partner is None and first.n_xp == first.n_mp == 0   # member 0: plain self-play
 
 
-def test_joint_mep_members_learn_together_against_each_others_last_round(tmp_path, monkeypatch):
+def test_joint_mep_members_learn_together_against_each_others_last_round(ppo_dirs, monkeypatch):
     """MEP trained jointly: each round a member's bonus is against its peers' snapshots of the round
     before, every member's command rebuilds the whole population, and a rerun trains nothing."""
     import json
@@ -122,8 +122,7 @@ def test_joint_mep_members_learn_together_against_each_others_last_round(tmp_pat
 
     from baselines import mep_joint, ppo
     from baselines.neural import load_actor
-    monkeypatch.setattr(ppo, "CHECKPOINTS", tmp_path / "checkpoints")
-    monkeypatch.chdir(tmp_path)
+    tmp_path = ppo_dirs
     cfg = ppo.PPOConfig(name="mepj_s1", seed=7, total_steps=240, round_steps=80, num_kitchens=2, n_steps=20,
                         batch_size=40, hidden=(16,), snapshots=(1.0,), checkpoint_every=10**9,
                         entropy_peers=("mepj_s0", "mepj_s1"))

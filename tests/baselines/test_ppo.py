@@ -24,14 +24,7 @@ def _shaped_return(act, episodes=32, horizon=100, seed=0):
     return total / env.num_envs
 
 
-@pytest.fixture
-def tmp_dirs(tmp_path, monkeypatch):
-    monkeypatch.setattr(ppo, "CHECKPOINTS", tmp_path / "checkpoints")
-    monkeypatch.chdir(tmp_path)
-    return tmp_path
-
-
-def test_ppo_smoke_improves_over_random(tmp_dirs):
+def test_ppo_smoke_improves_over_random(ppo_dirs):
     torch.manual_seed(0)
     cfg = ppo.PPOConfig(name="smoke", total_steps=240_000, num_kitchens=16, n_steps=100, batch_size=800,
                         learning_rate=3e-4, hidden=(64, 64), shaping_frac=10.0, horizon=100,
@@ -45,18 +38,18 @@ def test_ppo_smoke_improves_over_random(tmp_dirs):
     assert meta.command.startswith("python -m baselines.ppo") and meta.config["total_steps"] == 240_000
 
 
-def test_resume_continues_from_checkpoint(tmp_dirs):
+def test_resume_continues_from_checkpoint(ppo_dirs):
     cfg = ppo.PPOConfig(name="resume", total_steps=2_000, num_kitchens=2, n_steps=50, batch_size=200,
                         hidden=(16,), snapshots=(1.0,), checkpoint_every=10**9)
     ppo.train(cfg)
-    state = json.loads((tmp_dirs / "runs" / "counter_circuit" / "resume" / "state.json").read_text())
+    state = json.loads((ppo_dirs / "runs" / "counter_circuit" / "resume" / "state.json").read_text())
     assert state["timesteps"] >= 2_000
     ppo.train(replace(cfg, total_steps=4_000))
-    state = json.loads((tmp_dirs / "runs" / "counter_circuit" / "resume" / "state.json").read_text())
+    state = json.loads((ppo_dirs / "runs" / "counter_circuit" / "resume" / "state.json").read_text())
     assert state["timesteps"] >= 4_000
 
 
-def test_export_matches_sb3_policy(tmp_dirs):
+def test_export_matches_sb3_policy(ppo_dirs):
     from stable_baselines3 import PPO
     cfg = ppo.PPOConfig(name="export", hidden=(32, 32))
     env = SelfPlayVecEnv(2)
@@ -70,7 +63,7 @@ def test_export_matches_sb3_policy(tmp_dirs):
     assert torch.allclose(want, got, atol=2e-2)   # fp16 weights
 
 
-def test_init_from_starts_the_policy_at_a_shipped_actor(tmp_dirs):
+def test_init_from_starts_the_policy_at_a_shipped_actor(ppo_dirs):
     from stable_baselines3 import PPO
     env = SelfPlayVecEnv(2)
     source = PPO("MlpPolicy", env, policy_kwargs={"net_arch": [32, 32]}, device="cpu", seed=1)
@@ -88,7 +81,7 @@ def test_init_from_starts_the_policy_at_a_shipped_actor(tmp_dirs):
         ppo.init_actor_weights(fresh, replace(cfg, hidden=(64,)))
 
 
-def test_checkpoint_errors(tmp_dirs):
+def test_checkpoint_errors(ppo_dirs):
     from stable_baselines3 import PPO
     cfg = ppo.PPOConfig(name="bad", hidden=(8,))
     model = PPO("MlpPolicy", SelfPlayVecEnv(1), policy_kwargs={"net_arch": [8]}, device="cpu")
