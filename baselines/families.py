@@ -147,14 +147,23 @@ COMEDI_WARM_STARTS = {"counter_circuit": _COMEDI_FIRST_FIVE,
 # was not better by the training-partner rule: counter circuit 59.5 -> 64.5 over the partners but
 # bc_train 50.0 -> 37.5, multi-strategy 61.4 -> 58.3 (bc_train 0.0 -> 2.5).
 COMEDI_BR_STEPS = 15_000_000
+# The best response's warm start per layout (absent: from scratch). From scratch it scored 59.5 / 61.4
+# over the training partners and 50.0 / 0.0 with bc_train (CC / MS): its members, all trained by
+# self-play-like objectives, hold none of the human games' play, so it never met that play either.
+# Started at FCP's policy with the expert's warm-start recipe (as GAMMA-HA on counter circuit), it
+# keeps FCP's skill with many partners and adapts to the members: 73.3 / 112.0 and 60.0 / 77.5,
+# shipped by that rule. Needs the fcp family.
+COMEDI_BR_INIT = {"counter_circuit": "fcp", "multi_strategy": "fcp"}
 
 
 def _comedi(layout: str) -> list[PPOConfig]:
     members = [replace(BASE, layout=layout, name=f"comedi_s{s}", seed=400 + s, total_steps=4_000_000,
                        xp_min_pool="comedi_members", xp_coef=0.5, init_from=start)
                for s, start in enumerate(COMEDI_WARM_STARTS.get(layout, _COMEDI_FIRST_FIVE))]
-    return members + [replace(BASE, layout=layout, name="comedi", seed=500, partners="comedi_pool",
-                              prioritized_beta=3.0, total_steps=COMEDI_BR_STEPS, snapshots=(1.0,))]
+    br = replace(BASE, layout=layout, name="comedi", seed=500, partners="comedi_pool", prioritized_beta=3.0,
+                 total_steps=COMEDI_BR_STEPS, snapshots=(1.0,))
+    init = COMEDI_BR_INIT.get(layout)
+    return members + [br if init is None else _warm_started(br, init)]
 
 
 # The expert's starting policy. Trained from scratch against the 24 partners (8M samples) the
@@ -185,7 +194,8 @@ FAMILIES: dict[str, Family] = {
                        "family); needs baselines.gamma train --ha first (multi_strategy: with --ha-stand-ins bc_train)",
                        _gamma_ha),
     "comedi": Family(f"CoMeDi-style: members ({_counts(COMEDI_WARM_STARTS)}) minimising cross-play with earlier ones "
-                     "(with mixed play), then the best response to their checkpoints", _comedi),
+                     "(with mixed play), then the best response to their checkpoints, warm-started from FCP "
+                     "(needs that family)", _comedi),
     "mep": Family(f"MEP: members ({_counts(MEP_SEEDS)}) with the population-entropy bonus, trained in order, and "
                   f"members trained jointly ({_counts(MEP_JOINT_SEEDS)}); then the prioritized best response to the "
                   "init/mid/final checkpoints of those trained in order", _mep),

@@ -83,3 +83,16 @@ def test_every_shipped_ppo_checkpoint_is_what_its_family_command_rebuilds(layout
                 assert json.loads(meta.read_text())["command"] == command_line(cfg), cfg.name
                 checked += 1
     assert checked >= 10
+
+
+@pytest.mark.parametrize("family, layout", [("comedi", "counter_circuit"), ("comedi", "multi_strategy"),
+                                            ("gamma_ha", "counter_circuit"), ("expert", "multi_strategy")])
+def test_warm_started_best_responses_follow_the_experts_recipe(family, layout):
+    best_response = FAMILIES[family].configs(layout)[-1]
+    assert best_response.init_from in ("fcp", "ppo_bc")
+    assert best_response.shaping_frac == 0.0 and best_response.learning_rate == 3e-4
+
+
+def test_a_best_response_from_scratch_keeps_the_shaped_reward():
+    [gamma_ha] = FAMILIES["gamma_ha"].configs("multi_strategy")
+    assert gamma_ha.init_from == "" and gamma_ha.shaping_frac > 0
