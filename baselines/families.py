@@ -48,6 +48,12 @@ def _warm_started(cfg: PPOConfig, init: str) -> PPOConfig:
     return replace(cfg, init_from=init, shaping_frac=0.0, learning_rate=3e-4)
 
 
+def _warm_started_where(cfg: PPOConfig, inits: dict[str, str]) -> PPOConfig:
+    """``cfg`` warm-started at ``inits[layout]`` on the layouts that table names; from scratch elsewhere."""
+    init = inits.get(cfg.layout)
+    return cfg if init is None else _warm_started(cfg, init)
+
+
 def _vs_pool(name: str, pool: str, steps: int | dict[str, int], seed: int = 100) -> Callable[[str], list[PPOConfig]]:
     """One best response to ``pool``; ``steps`` is its budget, or a budget per layout."""
     def configs(layout: str) -> list[PPOConfig]:
@@ -79,8 +85,7 @@ GAMMA_HA_INIT = {"counter_circuit": "fcp"}
 
 def _gamma_ha(layout: str) -> list[PPOConfig]:
     [cfg] = _vs_pool("gamma_ha", "gamma_vae_ha", GAMMA_HA_STEPS, seed=601)(layout)
-    init = GAMMA_HA_INIT.get(layout)
-    return [cfg if init is None else _warm_started(cfg, init)]
+    return [_warm_started_where(cfg, GAMMA_HA_INIT)]
 
 # Members per layout. Multi-strategy has six, not three: FCP there gained most from a pool of six
 # self-play seeds instead of three, and one of the first three members learnt nothing (mep_s2 ends
@@ -119,12 +124,17 @@ def _mep_joint_population(layout: str) -> list[PPOConfig]:
 # The best response's budget: at 5M samples its return with the pool was still climbing (counter
 # circuit 48, multi-strategy 26-44); at 15M (30 min on one core) it is 84 and 89.
 MEP_BR_STEPS = 15_000_000
+# The best response's warm start per layout (absent: from scratch). Started at FCP's policy with the
+# expert's recipe (as GAMMA-HA on counter circuit), the training partners went 83.3 -> 86.4 (CC) and
+# 115.0 -> 120.3 (MS), bc_train 67.5 -> 72.5 and 65.0 -> 100.0, so it is shipped by that rule.
+# Needs the fcp family.
+MEP_BR_INIT = {"counter_circuit": "fcp", "multi_strategy": "fcp"}
 
 
 def _mep(layout: str) -> list[PPOConfig]:
-    return _mep_population(layout) + _mep_joint_population(layout) + [
-        replace(BASE, layout=layout, name="mep", seed=300, partners="mep_pool", prioritized_beta=3.0,
-                total_steps=MEP_BR_STEPS, snapshots=(1.0,))]
+    br = replace(BASE, layout=layout, name="mep", seed=300, partners="mep_pool", prioritized_beta=3.0,
+                 total_steps=MEP_BR_STEPS, snapshots=(1.0,))
+    return _mep_population(layout) + _mep_joint_population(layout) + [_warm_started_where(br, MEP_BR_INIT)]
 
 
 # Member k's warm start. Trained from scratch, the cross-play penalty (-0.5 x team reward with a
@@ -162,8 +172,7 @@ def _comedi(layout: str) -> list[PPOConfig]:
                for s, start in enumerate(COMEDI_WARM_STARTS.get(layout, _COMEDI_FIRST_FIVE))]
     br = replace(BASE, layout=layout, name="comedi", seed=500, partners="comedi_pool", prioritized_beta=3.0,
                  total_steps=COMEDI_BR_STEPS, snapshots=(1.0,))
-    init = COMEDI_BR_INIT.get(layout)
-    return members + [br if init is None else _warm_started(br, init)]
+    return members + [_warm_started_where(br, COMEDI_BR_INIT)]
 
 
 # The expert's starting policy. Trained from scratch against the 24 partners (8M samples) the
@@ -198,7 +207,8 @@ FAMILIES: dict[str, Family] = {
                      "(needs that family)", _comedi),
     "mep": Family(f"MEP: members ({_counts(MEP_SEEDS)}) with the population-entropy bonus, trained in order, and "
                   f"members trained jointly ({_counts(MEP_JOINT_SEEDS)}); then the prioritized best response to the "
-                  "init/mid/final checkpoints of those trained in order", _mep),
+                  "init/mid/final checkpoints of those trained in order, warm-started from FCP (needs that "
+                  "family)", _mep),
     "selfplay": Family(f"self-play seeds ({_counts(SELFPLAY_SEEDS)}) x 5-8M samples (~7-11 min each)", _selfplay),
     "fcp": Family("FCP: best response to the self-play seeds' init/mid/final checkpoints",
                   _vs_pool("fcp", "fcp_pool", FCP_STEPS)),

@@ -86,6 +86,7 @@ def test_every_shipped_ppo_checkpoint_is_what_its_family_command_rebuilds(layout
 
 
 @pytest.mark.parametrize("family, layout", [("comedi", "counter_circuit"), ("comedi", "multi_strategy"),
+                                            ("mep", "counter_circuit"), ("mep", "multi_strategy"),
                                             ("gamma_ha", "counter_circuit"), ("expert", "multi_strategy")])
 def test_warm_started_best_responses_follow_the_experts_recipe(family, layout):
     best_response = FAMILIES[family].configs(layout)[-1]
