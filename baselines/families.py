@@ -54,12 +54,14 @@ def _warm_started_where(cfg: PPOConfig, inits: dict[str, str]) -> PPOConfig:
     return cfg if init is None else _warm_started(cfg, init)
 
 
-def _vs_pool(name: str, pool: str, steps: int | dict[str, int], seed: int = 100) -> Callable[[str], list[PPOConfig]]:
-    """One best response to ``pool``; ``steps`` is its budget, or a budget per layout."""
+def _vs_pool(name: str, pool: str, steps: int | dict[str, int], seed: int = 100,
+             prioritized_beta: float = 0.0) -> Callable[[str], list[PPOConfig]]:
+    """One best response to ``pool``; ``steps`` is its budget, or a budget per layout;
+    ``prioritized_beta`` > 0 samples the partners it does worst with more often (MEP's stage 2)."""
     def configs(layout: str) -> list[PPOConfig]:
         budget = steps[layout] if isinstance(steps, dict) else steps
         return [replace(BASE, layout=layout, name=name, seed=seed, partners=pool, total_steps=budget,
-                        snapshots=(1.0,))]
+                        prioritized_beta=prioritized_beta, snapshots=(1.0,))]
     return configs
 
 
@@ -132,8 +134,7 @@ MEP_BR_INIT = {"counter_circuit": "fcp", "multi_strategy": "fcp"}
 
 
 def _mep(layout: str) -> list[PPOConfig]:
-    br = replace(BASE, layout=layout, name="mep", seed=300, partners="mep_pool", prioritized_beta=3.0,
-                 total_steps=MEP_BR_STEPS, snapshots=(1.0,))
+    [br] = _vs_pool("mep", "mep_pool", MEP_BR_STEPS, seed=300, prioritized_beta=3.0)(layout)
     return _mep_population(layout) + _mep_joint_population(layout) + [_warm_started_where(br, MEP_BR_INIT)]
 
 
@@ -170,8 +171,7 @@ def _comedi(layout: str) -> list[PPOConfig]:
     members = [replace(BASE, layout=layout, name=f"comedi_s{s}", seed=400 + s, total_steps=4_000_000,
                        xp_min_pool="comedi_members", xp_coef=0.5, init_from=start)
                for s, start in enumerate(COMEDI_WARM_STARTS.get(layout, _COMEDI_FIRST_FIVE))]
-    br = replace(BASE, layout=layout, name="comedi", seed=500, partners="comedi_pool", prioritized_beta=3.0,
-                 total_steps=COMEDI_BR_STEPS, snapshots=(1.0,))
+    [br] = _vs_pool("comedi", "comedi_pool", COMEDI_BR_STEPS, seed=500, prioritized_beta=3.0)(layout)
     return members + [_warm_started_where(br, COMEDI_BR_INIT)]
 
 
@@ -184,8 +184,7 @@ EXPERT_INIT = {"counter_circuit": "fcp", "multi_strategy": "ppo_bc"}
 
 
 def _expert(layout: str) -> list[PPOConfig]:
-    cfg = replace(BASE, layout=layout, name="expert", seed=100, partners="training_population",
-                  prioritized_beta=3.0, total_steps=3_000_000, snapshots=(1.0,))
+    [cfg] = _vs_pool("expert", "training_population", 3_000_000, prioritized_beta=3.0)(layout)
     return [_warm_started(cfg, EXPERT_INIT.get(layout, "fcp"))]
 
 
