@@ -13,8 +13,9 @@ shorter than walking round. Empty hands: the style's task priorities, each count
 partner already carries, taking items left on counters before new ones from dispensers.
 
 Steering uses ``navigation.approach_table``. A partner in the way is walked round when that is
-short; otherwise the player waits a random few steps, then goes round the long way. After a
-collision it steps aside at random, so two players never lock each other in.
+short; otherwise the player waits a random few steps (a steady style: always ``STEADY_WAIT``),
+then goes round the long way. After a collision it steps aside at random, so two players never
+lock each other in.
 
 A ``ScriptedPolicy`` keeps memory per row (kitchen k is row k until ``reset()``), so each seat
 needs its own instance; ``seed(seed)`` makes its random choices reproducible.
@@ -44,6 +45,7 @@ PASS_MIN_DETOUR = 4       # a pass counter joins floor cells at least this far a
 PASS_PATIENCE = 15        # steps a passer leaves its passed item to the partner before using it itself
 DETOUR_SLACK = 2          # go round a partner in the way when that costs at most this many extra steps
 MAX_WAIT = 3              # otherwise wait up to this many steps (drawn at random) for it to move...
+STEADY_WAIT = 2           # ...or exactly this many, for a steady style (no random draws)
 DETOUR_COMMIT = 3         # ...then go round the long way, until this many steps after it moved
 PARKED_STEPS = 5          # a partner this long on one cell is parked: use other dispensers and pots
 EGO, PARTNER = 0, 1
@@ -74,6 +76,14 @@ class ScriptedStyle:
     random_action_prob: float = 0.0     # chance per step of a uniformly random action
     idle_start_prob: float = 0.0        # chance per step of starting an idle spell
     idle_steps: tuple[int, int] = (0, 0)   # length range (inclusive) of an idle spell
+    # Wait exactly STEADY_WAIT steps for a partner in the way instead of a random 1..MAX_WAIT. Why:
+    # a learner imitating a style copies its random choices as noise (the DiZCo proposer's first
+    # action is onion_first's in 81% of windows with the partner within 2 cells, 98% otherwise:
+    # benchmarks.proposer_agreement). Imitating the steady style did not make DiZCo play better
+    # (README), so the shipped models learn from the plain ones. The step aside after a collision
+    # stays random: made deterministic too (the first free move), onion_first lost 16.4 +- 6.6
+    # over multi-strategy's training partners, locked with some of them.
+    steady: bool = False
 
 
 SCRIPTED_STYLES: MappingProxyType[str, ScriptedStyle] = MappingProxyType({s.name: s for s in (
@@ -84,6 +94,9 @@ SCRIPTED_STYLES: MappingProxyType[str, ScriptedStyle] = MappingProxyType({s.name
                   priorities=(Task.FETCH_SOUP, Task.PLATE, Task.FILL)),
     ScriptedStyle("counter_passer", "hands ingredients and dishes over the central counters, "
                   "and uses what the partner left there", passes_items=True),
+    ScriptedStyle("onion_first_steady", "onion_first, waiting a fixed time for a partner in its way", steady=True),
+    ScriptedStyle("counter_passer_steady", "counter_passer, waiting a fixed time for a partner in its way",
+                  passes_items=True, steady=True),
     ScriptedStyle("lazy", "a cook that stands idle about half of the time",
                   idle_start_prob=0.15, idle_steps=(4, 12)),
     ScriptedStyle("noisy", "a competent cook that acts at random 30% of the time", random_action_prob=0.3),
@@ -282,7 +295,7 @@ class ScriptedPolicy(PolicyBase):
         if around < UNREACHABLE and around + 1 <= k.cost[cell, target] + DETOUR_SLACK:
             return self._detour(s, b, target, other, default=STAY)
         if mem.blocked_steps[b] == 0:
-            mem.patience[b] = rng.integers(1, MAX_WAIT + 1)
+            mem.patience[b] = STEADY_WAIT if self.style.steady else rng.integers(1, MAX_WAIT + 1)
         if mem.blocked_steps[b] < mem.patience[b]:
             mem.blocked_steps[b] += 1
             return STAY

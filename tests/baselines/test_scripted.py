@@ -159,3 +159,27 @@ def test_overridden_moves_are_not_taken_for_collisions():
         start = other.act_batch(obs)
         aside.append((other.act_batch(obs) != start)[moved].any())
     assert all(aside)
+
+
+@pytest.mark.parametrize("style", ["onion_first", "counter_passer"])
+def test_steady_styles_wait_a_fixed_time_for_a_blocking_partner(style, monkeypatch):
+    """A steady style is its plain style but for the wait when blocked: STEADY_WAIT steps, never a
+    random draw (the plain one draws every wait from its random stream)."""
+    from baselines import scripted
+    steady = SCRIPTED_STYLES[f"{style}_steady"]
+    assert steady.steady and not SCRIPTED_STYLES[style].steady
+    assert steady.passes_items == SCRIPTED_STYLES[style].passes_items
+    assert steady.priorities == SCRIPTED_STYLES[style].priorities
+    waits: dict[str, list[int]] = {}
+    blocked = scripted.ScriptedPolicy._blocked
+
+    def spy(self, s, b, target):
+        action = blocked(self, s, b, target)
+        if self._memory.blocked_steps[b] == 1:      # a wait has just started: its length is set
+            waits.setdefault(self.style.name, []).append(int(self._memory.patience[b]))
+        return action
+    monkeypatch.setattr(scripted.ScriptedPolicy, "_blocked", spy)
+    for name in (style, f"{style}_steady"):
+        _play("counter_circuit", name, partner="dish_runner", seed=1)
+    assert waits[f"{style}_steady"] and set(waits[f"{style}_steady"]) == {scripted.STEADY_WAIT}
+    assert len(set(waits[style])) > 1     # the plain style's waits vary
