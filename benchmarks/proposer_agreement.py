@@ -21,8 +21,11 @@ reports, against the expert's labels of the window:
   any choice among the samples could reach;
 - ``first_near`` / ``first_far``: ``first`` over the windows with the partner within
   ``NEAR_CELLS`` cells of the ego (Manhattan) / farther; ``first_still``: over those where the
-  ego's cell and facing have not changed in the last 2 steps. Why: the scripted experts draw at
-  random only around the partner (how long to wait for it, where to step aside).
+  ego's cell and facing have not changed in the last 2 steps; ``first_parked``: over those where the
+  partner has stood on one cell for ``PARKED_STEPS`` steps, which the scripted experts answer by
+  using other dispensers and pots, and which the proposer's history (4 past states) is one state
+  too short to see. Why: the scripted experts draw at random only around the partner (how long to
+  wait for it, where to step aside), and remember more than the proposer's history holds.
 """
 from __future__ import annotations
 
@@ -35,6 +38,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from baselines.scripted import PARKED_STEPS
 from dizco_agent.config import PlannerConfig, SamplerConfig
 from dizco_agent.policy import CHECKPOINTS, LearnedProposer
 from dizco_agent.train import load_model
@@ -75,8 +79,10 @@ _EGO_LOC, _PARTNER_LOC, _EGO_POSE = 0, 1, [0, 2, 3, 4, 5]
 
 
 def situations(states: np.ndarray, histories: np.ndarray) -> dict[str, np.ndarray]:
-    """(W,) masks of windows with the partner near the ego (``near``) and with the ego unmoved
-    over its last 2 steps (``still``), from ``states`` (W, X, Y, 26) and ``histories`` (W, N+1, X, Y, 26)."""
+    """(W,) masks of windows with the partner near the ego (``near``), with the ego unmoved over its
+    last 2 steps (``still``) and with the partner on one cell for its last ``PARKED_STEPS`` steps
+    (``parked``; False where the history is shorter), from ``states`` (W, X, Y, 26) and
+    ``histories`` (W, N+1, X, Y, 26)."""
     w = len(states)
     ego = np.argwhere(states[..., _EGO_LOC].reshape(w, -1) > 0.5)[:, 1]
     partner = np.argwhere(states[..., _PARTNER_LOC].reshape(w, -1) > 0.5)[:, 1]
@@ -84,14 +90,18 @@ def situations(states: np.ndarray, histories: np.ndarray) -> dict[str, np.ndarra
     dist = np.abs(ego // height - partner // height) + np.abs(ego % height - partner % height)
     pose = histories[:, -3:][..., _EGO_POSE].reshape(w, 3, -1)
     still = (pose == pose[:, -1:]).all(axis=(1, 2))
-    return {"near": dist <= NEAR_CELLS, "still": still}
+    parked = np.zeros(w, bool)
+    if histories.shape[1] > PARKED_STEPS:
+        seat = histories[:, -(PARKED_STEPS + 1):, ..., _PARTNER_LOC].reshape(w, PARKED_STEPS + 1, -1)
+        parked = (seat == seat[:, -1:]).all(axis=(1, 2))
+    return {"near": dist <= NEAR_CELLS, "still": still, "parked": parked}
 
 
 def agreement(plans: np.ndarray, labels: np.ndarray, prefix: int = 4,
               masks: dict[str, np.ndarray] | None = None) -> dict[str, float]:
     """Agreement of ``plans`` (W, I, H) sampled for W windows with the expert's ``labels`` (W, H);
-    ``masks`` (from ``situations``) add ``first_near``, ``first_far`` and ``first_still`` (None
-    where a subset is empty)."""
+    ``masks`` (from ``situations``) add ``first_near``, ``first_far``, ``first_still`` and
+    ``first_parked`` (None where a subset is empty)."""
     plans, labels = np.asarray(plans), np.asarray(labels)
     if plans.ndim != 3 or labels.shape != (plans.shape[0], plans.shape[2]):
         raise ValueError(f"plans must be (W, I, H) and labels (W, H); got {plans.shape} and {labels.shape}")
@@ -102,7 +112,7 @@ def agreement(plans: np.ndarray, labels: np.ndarray, prefix: int = 4,
     out = {"first": float(hit.mean()), "first4": float((plans[:, :, :prefix] == labels[:, None, :prefix]).mean()),
            "mode": float((mode == labels[:, 0]).mean()), "any": float(hit.any(axis=1).mean())}
     for name, mask in ({} if masks is None else {"near": masks["near"], "far": ~masks["near"],
-                                                  "still": masks["still"]}).items():
+                                                  "still": masks["still"], "parked": masks["parked"]}).items():
         out[f"first_{name}"] = float(hit[mask].mean()) if mask.any() else None
         out[f"windows_{name}"] = int(mask.sum())
     return out
@@ -116,7 +126,11 @@ def proposer_agreement(layout: str, data: str, windows: int = 400, samples: int 
     if samples < 1 or windows < 1:
         raise ValueError(f"windows and samples must be >= 1, got {windows} and {samples}")
     model, meta = load_model(CHECKPOINTS / layout / "proposer", kind="proposer", layout=layout, device="cpu")
-    _, held = held_out_split(layout, model.cfg.horizon, model.cfg.history, data, expert_labels=True)
+    # Windows keep PARKED_STEPS past states to find a parked partner; the proposer sees its own
+    # history, the last ones (the split is by episode, so the windows are the same either way).
+    _, held = held_out_split(layout, model.cfg.horizon, max(model.cfg.history, PARKED_STEPS), data,
+                             expert_labels=True)
+    keep = model.cfg.history + 1
     idx = np.random.default_rng(seed).choice(len(held), min(windows, len(held)), replace=False)
     batch = held.batch(idx)
     masks = situations(batch["state"], batch["history"])
@@ -126,7 +140,7 @@ def proposer_agreement(layout: str, data: str, windows: int = 400, samples: int 
         cfg = v.planner()
         proposer = LearnedProposer(model, cfg)
         # Window k's noise seed is k in every variant, so variants differ only by their setting.
-        plans = np.stack([proposer.propose(batch["history"][k], cfg.reward_to_go, samples, seed=k)
+        plans = np.stack([proposer.propose(batch["history"][k][-keep:], cfg.reward_to_go, samples, seed=k)
                           for k in range(len(idx))])
         rows.append({"variant": name, "what": v.what, **agreement(plans, batch["ego_actions"], masks=masks)})
     return {"layout": layout, "data": data, "model_command": meta["command"], "windows": int(len(idx)),
@@ -135,16 +149,17 @@ def proposer_agreement(layout: str, data: str, windows: int = 400, samples: int 
 
 def markdown(result: dict) -> str:
     lines = [f"{result['layout']}: {result['windows']} held-out windows, {result['samples']} samples each",
-             "| variant | first action | first 4 | majority of samples | any sample | partner near / far | ego still |",
-             "|---|---|---|---|---|---|---|"]
+             "| variant | first action | first 4 | majority of samples | any sample | partner near / far | ego still "
+             "| partner parked |", "|---|---|---|---|---|---|---|---|"]
 
     def pct(x):
         return "-" if x is None else f"{x:.1%}"
     lines += [f"| {r['variant']} | {r['first']:.1%} | {r['first4']:.1%} | {r['mode']:.1%} | {r['any']:.1%} | "
-              f"{pct(r['first_near'])} / {pct(r['first_far'])} | {pct(r['first_still'])} |" for r in result["rows"]]
+              f"{pct(r['first_near'])} / {pct(r['first_far'])} | {pct(r['first_still'])} | {pct(r['first_parked'])} |"
+              for r in result["rows"]]
     r0 = result["rows"][0]
     lines.append(f"(windows: partner within {NEAR_CELLS} cells {r0['windows_near']}, farther {r0['windows_far']}, "
-                 f"ego still {r0['windows_still']})")
+                 f"ego still {r0['windows_still']}, partner parked {r0['windows_parked']})")
     return "\n".join(lines)
 
 

@@ -54,6 +54,12 @@ def test_situations_find_a_near_partner_and_a_still_ego():
     histories[1, -2, 0, 0, 0], histories[1, -2, 1, 0, 0] = 0, 1   # window 1 moved one step ago
     m = proposer_agreement.situations(states, histories)
     assert m["near"].tolist() == [True, False] and m["still"].tolist() == [True, False]
+    assert not m["parked"].any()                          # 5 states cannot show PARKED_STEPS still steps
+    parked = proposer_agreement.PARKED_STEPS
+    long = np.repeat(states[:, None], parked + 1, axis=1)
+    long[1, 0, 3, 2, 1], long[1, 0, 2, 2, 1] = 0, 1       # window 1's partner moved PARKED_STEPS steps ago
+    m = proposer_agreement.situations(states, long)
+    assert m["parked"].tolist() == [True, False] and m["still"].tolist() == [True, True]   # no ego moved
     r = proposer_agreement.agreement(np.array([[[1]], [[2]]]), np.array([[1], [3]]), masks=m)
-    assert (r["first_near"], r["first_far"], r["first_still"]) == (1.0, 0.0, 1.0)
-    assert r["windows_near"] == 1 and r["windows_still"] == 1
+    assert (r["first_near"], r["first_far"], r["first_still"], r["first_parked"]) == (1.0, 0.0, 0.5, 1.0)
+    assert r["windows_near"] == 1 and r["windows_still"] == 2 and r["windows_parked"] == 1
