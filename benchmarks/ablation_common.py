@@ -243,6 +243,8 @@ def add_planner(parser: argparse.ArgumentParser, partner_mode: bool = True) -> N
     parser.add_argument("--reward-shaping", type=float, default=d.reward_shaping,
                         help="weight of the potting / soup-pickup shaping term in R (0: team reward only)")
     parser.add_argument("--sampler-steps", type=int, default=d.sampler.steps)
+    parser.add_argument("--world-guidance", type=float, default=d.world_guidance,
+                        help="CFG weight of the world model's action / partner conditions")
     if partner_mode:
         parser.add_argument("--partner-mode", default=d.partner_mode, choices=("unconditional", "infer"))
 
@@ -253,6 +255,7 @@ def planner_from(args: argparse.Namespace, models: Models, **overrides: Any) -> 
     cfg = replace(d, num_candidates=args.num_candidates, sims_per_candidate=args.sims, plan_steps=args.plan_steps,
                   reward_to_go=args.reward_to_go, reward_shaping=args.reward_shaping, horizon=horizon, device=models.device, seed=args.seed,
                   sampler=replace(d.sampler, steps=args.sampler_steps),
+                  world_guidance=getattr(args, "world_guidance", d.world_guidance),
                   partner_mode=getattr(args, "partner_mode", d.partner_mode))
     return replace(cfg, **overrides)
 

@@ -177,7 +177,10 @@ class PlannerConfig:
     # model trained on the scripted expert's data narrowed the gap (61.2 at 3, 66.2 at None).
     grounding_margin: int | None = None
     proposer_guidance: float = 1.5     # CFG weight on the reward-to-go condition
-    world_guidance: float = 1.0        # CFG weight on the action / partner conditions
+    # CFG weight on the action / partner conditions. With bc_train, n = 16, a plan every step
+    # (search-rule ablation, --world-guidance 2.0): counter circuit 98.8 vs 91.2 at 1,
+    # multi-strategy 82.5 vs 90.0; not better on both layouts, so 1.
+    world_guidance: float = 1.0
     partner_mode: str = "infer"        # "unconditional" | "infer" | "oracle"
     aggregate: Aggregate = Aggregate.MAX   # rank candidates by their best or mean imagined return
     # The rest of the previously chosen plan re-enters the search as a candidate that wins ties.

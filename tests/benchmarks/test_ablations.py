@@ -239,3 +239,16 @@ def test_proposer_only_policy_replans_every_plan_steps(tmp_path):
         ProposerOnlyPolicy.from_pretrained("counter_circuit", root=tmp_path)
     with pytest.raises(ValueError, match="one kitchen per instance"):
         agent.act_batch(np.zeros((2, 8, 5, 26), np.float32))
+
+
+def test_planner_flags_reach_the_planner_and_default_to_its_config():
+    import argparse
+    parser = argparse.ArgumentParser()
+    ablation_common.add_common(parser, episodes=None, partners=None)
+    ablation_common.add_planner(parser)
+    models = ablation_common.load_models("counter_circuit", tiny=True, device="cpu")
+    default = ablation_common.planner_from(parser.parse_args([]), models)
+    reference = PlannerConfig()
+    assert default.world_guidance == reference.world_guidance and default.reward_to_go == reference.reward_to_go
+    cfg = ablation_common.planner_from(parser.parse_args(["--world-guidance", "2.5", "--reward-to-go", "60"]), models)
+    assert cfg.world_guidance == 2.5 and cfg.reward_to_go == 60.0
