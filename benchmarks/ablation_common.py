@@ -255,7 +255,7 @@ def planner_from(args: argparse.Namespace, models: Models, **overrides: Any) -> 
     cfg = replace(d, num_candidates=args.num_candidates, sims_per_candidate=args.sims, plan_steps=args.plan_steps,
                   reward_to_go=args.reward_to_go, reward_shaping=args.reward_shaping, horizon=horizon, device=models.device, seed=args.seed,
                   sampler=replace(d.sampler, steps=args.sampler_steps),
-                  world_guidance=getattr(args, "world_guidance", d.world_guidance),
+                  world_guidance=args.world_guidance,
                   partner_mode=getattr(args, "partner_mode", d.partner_mode))
     return replace(cfg, **overrides)
 

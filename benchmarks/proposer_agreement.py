@@ -44,6 +44,7 @@ from dizco_agent.policy import CHECKPOINTS, LearnedProposer
 from dizco_agent.train import load_model
 from dizco_agent.train_models import held_out_split
 from dizco_envs.atomic_file import atomic_write_json
+from dizco_envs.overcooked.lossless import CHANNELS
 
 
 @dataclass(frozen=True)
@@ -74,8 +75,8 @@ _BY_NAME = {v.name: v for v in VARIANTS}
 
 
 NEAR_CELLS = 2
-# Lossless channels of the ego's cell and facing (dizco_envs.overcooked.lossless.CHANNELS).
-_EGO_LOC, _PARTNER_LOC, _EGO_POSE = 0, 1, [0, 2, 3, 4, 5]
+_EGO_LOC, _PARTNER_LOC = CHANNELS.index("player_i_loc"), CHANNELS.index("player_j_loc")
+_EGO_POSE = [_EGO_LOC] + [CHANNELS.index(f"player_i_orientation_{k}") for k in range(4)]   # cell and facing
 
 
 def situations(states: np.ndarray, histories: np.ndarray) -> dict[str, np.ndarray]:
