@@ -163,7 +163,8 @@ def train(kind: str, model_cfg: ModelConfig, dataset, run_dir: str | Path, loop:
 
     ``init``: an exported model (stem) whose weights and normaliser a new run starts from (e.g.
     DAgger rounds fine-tune the previous proposer); its config must equal ``model_cfg`` but for
-    ``train_steps``. A resumed run ignores it (the checkpoint holds the weights).
+    ``train_steps`` and, for a proposer, a shorter ``history`` (``load_shorter_history``). A
+    resumed run ignores it (the checkpoint holds the weights).
     """
     run_dir = Path(run_dir)
     command = shlex.join(sys.argv) if command is None else command
@@ -194,11 +195,17 @@ def train(kind: str, model_cfg: ModelConfig, dataset, run_dir: str | Path, loop:
         start, losses, wall = meta["step"], meta["losses"], meta.get("wall_seconds", 0.0)
     elif init is not None:
         start_from, _ = load_model(init, kind=kind, layout=model_cfg.layout, device=str(device))
-        if dataclasses.replace(start_from.cfg, train_steps=model_cfg.train_steps) != model_cfg:
+        # A proposer may also grow its history: the older states start with zero weight.
+        widen = hasattr(model, "load_shorter_history") and start_from.cfg.history < model_cfg.history
+        relaxed = {"train_steps": model_cfg.train_steps, **({"history": model_cfg.history} if widen else {})}
+        if dataclasses.replace(start_from.cfg, **relaxed) != model_cfg:
             raise CheckpointError(f"--init model {Path(init).name!r} has another config ({start_from.cfg}) "
                                   f"than this run ({model_cfg})")
-        model.load_state_dict(start_from.state_dict())
-        ema.load_state_dict(start_from.state_dict())
+        if widen:
+            model.load_shorter_history(start_from)
+        else:
+            model.load_state_dict(start_from.state_dict())
+        ema.load_state_dict(model.state_dict())
     elif hasattr(model, "fit_normalizer"):
         g = torch.Generator().manual_seed(model_cfg.seed)
         idx = torch.randperm(len(dataset), generator=g)[:loop.normalizer_windows]

@@ -68,16 +68,24 @@ def main(argv: list[str] | None = None) -> int:
                         "(python -m dizco_agent.dagger)")
     parser.add_argument("--init", help="start a new run from this exported model's weights (a file stem, e.g. "
                                        "the previous DAgger round's proposer); same config but --steps")
+    parser.add_argument("--history", type=int, help="proposer: past states it sees besides the current one "
+                        "(default: the config's); with --init from a shorter one the older states start at zero weight")
     parser.add_argument("--run-dir", help="checkpoints (default: runs/<layout>/<model>; a run with another "
                                           "config needs its own)")
     args = parser.parse_args(argv)
     if args.path_planes and args.model != "world_model":
         parser.error("--path-planes applies to --model world_model only")
+    if args.history is not None and args.model != "proposer":
+        parser.error("--history applies to --model proposer only")
+    if args.history is not None and args.history < 0:
+        parser.error(f"--history must be >= 0, got {args.history}")
     torch.set_num_threads(args.threads)
     cls = CONFIGS[args.model]
     cfg = cls(layout=args.layout)
     if args.steps:
         cfg = replace(cfg, train_steps=args.steps)
+    if args.history is not None:
+        cfg = replace(cfg, history=args.history)
     if args.model == "world_model":
         cfg = replace(cfg, num_partners=max(e.partner_id for e in training_population(args.layout)) + 1,
                       path_planes=args.path_planes)

@@ -23,6 +23,7 @@ Shape glossary (B = batch, n = samples per state, H = horizon, N = ``history``):
 """
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Iterable, Mapping
 
 import torch
@@ -149,6 +150,25 @@ class ActionProposer(nn.Module):
                guidance: float | None = None, generator: torch.Generator | None = None) -> Tensor:
         """(B * n, H) int64 action ids (argmax of the denoised one-hot plans)."""
         return self.sample_continuous(history, rtg, n_samples, sampler_cfg, guidance, generator).argmax(-1)
+
+    @torch.no_grad()
+    def load_shorter_history(self, source: "ActionProposer") -> None:
+        """Start from ``source``, a proposer with a shorter history and otherwise this config.
+
+        The new, older states enter through zero columns of the history projection, so the
+        widened model computes exactly what ``source`` does until training gives them weight
+        (a longer-history proposer fine-tuned instead of retrained from scratch).
+        """
+        extra = self.cfg.history - source.cfg.history
+        if extra < 0:
+            raise ValueError(f"source history {source.cfg.history} is longer than this proposer's {self.cfg.history}")
+        if replace(source.cfg, history=self.cfg.history, train_steps=self.cfg.train_steps) != self.cfg:
+            raise ValueError(f"source config {source.cfg} differs from {self.cfg} in more than history")
+        state = source.state_dict()
+        key = "history_proj.0.weight"
+        old = state[key]
+        state[key] = torch.cat([old.new_zeros(old.shape[0], extra * self.cfg.state_embed), old], dim=1)
+        self.load_state_dict(state)
 
     @torch.no_grad()
     def probe_sample(self) -> Tensor:

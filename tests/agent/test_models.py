@@ -377,3 +377,37 @@ def test_resume_accepts_a_checkpoint_older_than_a_new_default_field(tmp_path):
     assert latest_checkpoint(tmp_path).name == "step_00000003"
     with pytest.raises(CheckpointError, match="another model"):
         train("world_model", replace(cfg, train_steps=4, path_planes=True), ds, tmp_path, loop)
+
+
+def test_proposer_widened_history_starts_as_its_source_and_trains(tmp_path):
+    torch.manual_seed(0)
+    short = ActionProposer(tiny_proposer(history=2))
+    short.fit_normalizer([_batch(SyntheticWindows("counter_circuit", 4, history=2), 4)])
+    wide = ActionProposer(tiny_proposer(history=4))
+    wide.load_shorter_history(short)
+    recent = _batch(SyntheticWindows("counter_circuit", 3, history=2), 3)["history"]
+    older = torch.rand(3, 2, *recent.shape[2:]) * 3            # anything: its weights start at zero
+    x = torch.randn(3, H, 6)
+    sigma = torch.full((3,), 1.3)
+
+    def denoised(model, history):
+        return model.denoise(x, sigma, Condition({"hist": model.embed_history(history),
+                                                  "rtg": model.embed_rtg(None, 3)}))
+    with torch.no_grad():
+        torch.testing.assert_close(denoised(wide, torch.cat([older, recent], 1)), denoised(short, recent))
+    with pytest.raises(ValueError, match="longer"):
+        short.load_shorter_history(wide)
+    with pytest.raises(ValueError, match="more than history"):
+        ActionProposer(tiny_proposer(history=4, cond_dim=64)).load_shorter_history(short)
+
+    # train(init=...) accepts the shorter-history source for a proposer, and nothing else differing.
+    stem = export_model(short, "proposer", tmp_path / "short", command="test")
+    ds = SyntheticWindows("counter_circuit", 6, history=4)
+    trained = train("proposer", tiny_proposer(history=4, train_steps=2), ds, tmp_path / "wide", QUIET, init=stem)
+    assert trained.cfg.history == 4 and trained.history_proj[0].weight.shape[1] == 5 * 16
+    with pytest.raises(CheckpointError, match="another config"):
+        train("proposer", tiny_proposer(history=4, base_channels=8, train_steps=2), ds, tmp_path / "c", QUIET,
+              init=stem)
+    with pytest.raises(CheckpointError, match="another config"):
+        train("proposer", tiny_proposer(history=1, train_steps=2), SyntheticWindows("counter_circuit", 6, history=1),
+              tmp_path / "d", QUIET, init=stem)
