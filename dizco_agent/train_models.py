@@ -4,6 +4,9 @@
     python -m dizco_agent.train_models --layout counter_circuit --model world_model [--steps N]
     python -m dizco_agent.train_models --layout counter_circuit --model proposer
     python -m dizco_agent.train_models --layout counter_circuit --model value
+    # a proposer that sees 8 past states, started from a shipped one that sees 4
+    python -m dizco_agent.train_models --layout counter_circuit --model proposer --history 8 \
+        --init dizco_agent/checkpoints/counter_circuit/proposer_round0 --run-dir runs/counter_circuit/proposer_h8
 
 Windows come from ``runs/<layout>/data`` (``WindowDataset``; 5% of episodes held out for the
 accuracy benchmarks, split by episode with a fixed seed). The world model's partner embedding
