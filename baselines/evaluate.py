@@ -33,7 +33,8 @@ class PairResult:
         return float(np.std(self.returns))
 
     def __str__(self) -> str:
-        return f"{self.player_0} + {self.player_1} on {self.layout}: {self.mean:.1f} ± {self.std:.1f} (n={len(self.returns)})"
+        return (f"{self.player_0} + {self.player_1} on {self.layout}: "
+                f"{self.mean:.1f} ± {self.std:.1f} (n={len(self.returns)})")
 
 
 def _seed(policy: Policy, seed: int) -> None:

@@ -211,7 +211,8 @@ FAMILIES: dict[str, Family] = {
     "selfplay": Family(f"self-play seeds ({_counts(SELFPLAY_SEEDS)}) x 5-8M samples (~7-11 min each)", _selfplay),
     "fcp": Family("FCP: best response to the self-play seeds' init/mid/final checkpoints",
                   _vs_pool("fcp", "fcp_pool", FCP_STEPS)),
-    "ppo_bc": Family("PPO_BC (Carroll et al. 2019): best response to bc_train", _vs_pool("ppo_bc", "bc_train", 4_000_000)),
+    "ppo_bc": Family("PPO_BC (Carroll et al. 2019): best response to bc_train",
+                     _vs_pool("ppo_bc", "bc_train", 4_000_000)),
     "expert": Family("the expert cooperator: best response to the whole training population, warm-started from "
                      "FCP (multi_strategy: PPO_BC; needs that family) with prioritized partner sampling, sparse reward",
                      _expert),

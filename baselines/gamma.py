@@ -208,7 +208,9 @@ def save_vae(model: GammaVAE, meta: dict[str, Any], stem: Path, bank: tuple[np.n
     return stem
 
 
-def load_vae(stem: Path, layout: str | None = None) -> tuple[GammaVAE, dict[str, Any], tuple[np.ndarray, np.ndarray] | None]:
+def load_vae(
+    stem: Path, layout: str | None = None,
+) -> tuple[GammaVAE, dict[str, Any], tuple[np.ndarray, np.ndarray] | None]:
     """(model, metadata, posterior bank or None); CheckpointError names what is wrong."""
     stem = Path(stem)
     meta_path, weights_path = stem.with_suffix(".json"), stem.with_suffix(".safetensors")
@@ -226,17 +228,20 @@ def load_vae(stem: Path, layout: str | None = None) -> tuple[GammaVAE, dict[str,
         raise CheckpointError(f"checkpoint {stem.name!r} is a {kind!r} v{fmt}, not a {KIND!r} v{FORMAT_VERSION}")
     if layout is not None:
         if meta.get("layout") != layout:
-            raise CheckpointError(f"checkpoint {stem.name!r} was trained on layout {meta.get('layout')!r}, not {layout!r}")
+            raise CheckpointError(f"checkpoint {stem.name!r} was trained on layout {meta.get('layout')!r}, "
+                                  f"not {layout!r}")
         lay = load_layout(layout)
         if obs_shape[:2] != (lay.width, lay.height):
-            raise CheckpointError(f"checkpoint {stem.name!r} expects observations {obs_shape}, which do not fit {layout!r}")
+            raise CheckpointError(f"checkpoint {stem.name!r} expects observations {obs_shape}, "
+                                  f"which do not fit {layout!r}")
     model = GammaVAE(obs_shape, cfg["latent_dim"], cfg["hidden"], cfg["enc_hidden"])
     try:
         state = {k: v.float() for k, v in load_file(str(weights_path)).items()}
         bank = (state.pop("z_bank_mu").numpy(), state.pop("z_bank_std").numpy()) if "z_bank_mu" in state else None
         model.load_state_dict(state)
     except Exception as e:   # safetensors raises several types on corrupt files
-        raise CheckpointError(f"checkpoint {stem.name!r}: weights do not match its metadata or are corrupt ({e})") from None
+        raise CheckpointError(f"checkpoint {stem.name!r}: weights do not match its metadata "
+                              f"or are corrupt ({e})") from None
     model.eval()
     return model, meta, bank
 

@@ -320,7 +320,8 @@ def training_sets(layout: str, ha: bool, val_frac: float, seed: int, stand_ins: 
             like = [n for n in like if n in stand_ins]
         sets |= {"hum_train": sets["pop_train"].of_sources(like), "hum_val": sets["pop_val"].of_sources(like)}
         summary["human"] = {"source": f"{layout} has no human data; population chunks of the human-like "
-                                      f"partners {like} stand in", "chunks": len(sets["hum_train"]) + len(sets["hum_val"])}
+                                      f"partners {like} stand in",
+                            "chunks": len(sets["hum_train"]) + len(sets["hum_val"])}
     if not len(sets["hum_train"]):
         raise ValueError(f"no human or human-like chunks for {layout!r}")
     return sets, summary

@@ -90,7 +90,8 @@ def load_actor(path_stem: Path, layout: str | None = None) -> tuple[MlpActor, Ac
         state = load_file(str(weights_path))
         actor.load_state_dict({k: v.float() for k, v in state.items()})
     except Exception as e:   # safetensors raises several types on corrupt files
-        raise CheckpointError(f"checkpoint {meta.name!r}: weights do not match its metadata or are corrupt ({e})") from None
+        raise CheckpointError(f"checkpoint {meta.name!r}: weights do not match its metadata "
+                              f"or are corrupt ({e})") from None
     actor.eval()
     return actor, meta
 

@@ -110,7 +110,8 @@ def init_actor_weights(model: PPO, cfg: PPOConfig) -> None:
     from .neural import CheckpointError, load_actor
     actor, meta = load_actor(CHECKPOINTS / cfg.layout / cfg.init_from, layout=cfg.layout)
     if tuple(meta.hidden) != tuple(cfg.hidden) or tuple(meta.obs_shape) != tuple(model.observation_space.shape):
-        raise CheckpointError(f"--init-from {cfg.init_from!r} has hidden {tuple(meta.hidden)} / obs {tuple(meta.obs_shape)}; "
+        raise CheckpointError(f"--init-from {cfg.init_from!r} has hidden {tuple(meta.hidden)} / "
+                              f"obs {tuple(meta.obs_shape)}; "
                               f"this run has hidden {tuple(cfg.hidden)} / obs {tuple(model.observation_space.shape)}")
     with torch.no_grad():
         for sb3, ours in _paired_layers(model, actor):

@@ -65,7 +65,8 @@ class TreeSearchConfig:
             if v is not None and not 0.0 <= v <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1] (rewards are normalised), got {v!r}")
         if not 0.0 <= self.lane_change_cost <= 1.0:
-            raise ValueError(f"lane_change_cost must be in [0, 1] (rewards are normalised), got {self.lane_change_cost!r}")
+            raise ValueError("lane_change_cost must be in [0, 1] (rewards are normalised), "
+                             f"got {self.lane_change_cost!r}")
         if self.partner_action not in range(n):
             raise ValueError(f"partner_action must be in 0..{n - 1}, got {self.partner_action!r}")
 

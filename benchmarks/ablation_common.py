@@ -48,7 +48,8 @@ class Models:
     value: Any = None          # ValueModel (PlannerConfig.value_steps) when shipped or tiny, else None
 
     def info(self) -> dict:
-        count = (lambda m: None if m is None else int(sum(p.numel() for p in m.parameters())))
+        def count(m):
+            return None if m is None else int(sum(p.numel() for p in m.parameters()))
         return {"source": self.source, "device": self.device, "world_model_params": count(self.world),
                 "proposer_params": count(self.proposer),
                 "note": TINY_NOTE if self.source != "shipped" else "shipped models (dizco_agent/checkpoints)"}
@@ -253,7 +254,8 @@ def planner_from(args: argparse.Namespace, models: Models, **overrides: Any) -> 
     d = PlannerConfig()
     horizon = int((models.world or models.proposer).cfg.horizon)
     cfg = replace(d, num_candidates=args.num_candidates, sims_per_candidate=args.sims, plan_steps=args.plan_steps,
-                  reward_to_go=args.reward_to_go, reward_shaping=args.reward_shaping, horizon=horizon, device=models.device, seed=args.seed,
+                  reward_to_go=args.reward_to_go, reward_shaping=args.reward_shaping, horizon=horizon,
+                  device=models.device, seed=args.seed,
                   sampler=replace(d.sampler, steps=args.sampler_steps),
                   world_guidance=args.world_guidance,
                   partner_mode=getattr(args, "partner_mode", d.partner_mode))

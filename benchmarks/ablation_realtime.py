@@ -101,7 +101,8 @@ def run_mode(models: Models, args: argparse.Namespace, mode: str, partner_name: 
     flat = episodes[0] + episodes[1]
     lat = np.concatenate([np.asarray(e["latencies_ms"], float) for e in flat] + [np.zeros(0)])
     ticks = np.concatenate([np.asarray(e["tick_ms"], float) for e in flat])
-    per = (lambda key: summarize([e[key] for e in flat]))
+    def per(key):
+        return summarize([e[key] for e in flat])
     return {"mode": mode, "partner": partner_name, "fps": None if mode == "sync" else args.fps,
             "runtime": asdict(runtime), **summarize([e["return"] for e in flat]),
             "returns": [e["return"] for e in flat],

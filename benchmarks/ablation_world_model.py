@@ -119,7 +119,8 @@ def accuracy(imagine: Imagine, data: WindowDataset, idx: np.ndarray, samples: in
     wrong, still, ego_moved, ego_wrong = [], [], [], []
     for chunk in _chunks(idx, batch // samples):
         b = data.batch(chunk)
-        rep = (lambda a: np.repeat(a, samples, axis=0))
+        def rep(a):
+            return np.repeat(a, samples, axis=0)
         pred = imagine(rep(b["state"]), rep(b["ego_actions"]), rep(b["partner_id"]))
         truth = rep(b["future"])
         wrong.append((pred != truth).reshape(*truth.shape[:2], -1).sum(axis=2))

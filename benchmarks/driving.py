@@ -106,9 +106,10 @@ def driver_setup(method: str, args: argparse.Namespace) -> dict[str, Any]:
         "idm": lambda: {},
         "ppo": lambda: {"ppo": _digest(args.ppo)},
     }
-    world_model = lambda: {"world_model": _digest(Path(args.world_model).with_suffix(".safetensors")),
-                           "samples": _samples(method, args), "sampler_steps": args.sampler_steps,
-                           "safety_ttc": args.safety_ttc}
+    def world_model() -> dict:
+        return {"world_model": _digest(Path(args.world_model).with_suffix(".safetensors")),
+                "samples": _samples(method, args), "sampler_steps": args.sampler_steps,
+                "safety_ttc": args.safety_ttc}
     setup = {**common, **per_method.get(method, world_model)()}
     if method == "dizco_product":
         setup["product_prior"] = args.product_prior

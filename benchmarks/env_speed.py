@@ -131,10 +131,13 @@ def main(argv: list[str] | None = None) -> int:
     ratios = {}
     if "reference_transition" in rates:
         ratios["pettingzoo_vs_reference_env_step"] = rates["ours_pettingzoo_step"] / rates["reference_env_step"]
-        ratios["pettingzoo_vs_reference_with_obs"] = rates["ours_pettingzoo_step"] / rates["reference_transition_lossless"]
+        ratios["pettingzoo_vs_reference_with_obs"] = (rates["ours_pettingzoo_step"]
+                                                      / rates["reference_transition_lossless"])
         ratios["engine_batch1_vs_reference_transition"] = rates["ours_engine_batch1"] / rates["reference_transition"]
-        ratios["batched_dynamics_vs_reference_transition"] = rates["ours_batched_dynamics"] / rates["reference_transition"]
-        ratios["batched_lossless_vs_reference_with_obs"] = rates["ours_batched_lossless"] / rates["reference_transition_lossless"]
+        ratios["batched_dynamics_vs_reference_transition"] = (rates["ours_batched_dynamics"]
+                                                              / rates["reference_transition"])
+        ratios["batched_lossless_vs_reference_with_obs"] = (rates["ours_batched_lossless"]
+                                                            / rates["reference_transition_lossless"])
         for name, r in ratios.items():
             print(f"  {name:42s} {r:8.1f}x")
     else:

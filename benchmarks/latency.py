@@ -5,9 +5,9 @@
 Each call: the proposer samples I plans, the world model imagines I x J futures of H = 32
 steps in one batch (composed guidance over actions and partner), the plane reward scores their
 real successors (grounded scoring, the default) and inverse dynamics grounds the best one's
-executed prefix. Configs: ``realtime`` (I=5, J=2) and ``paper`` (I=10, J=5). Uses the shipped models when present, else freshly initialised
-ones of the shipped configuration (latency does not depend on the weights; said in the
-output). Targets on 2 CPU cores: <= 150 ms (one tick at ~6.7 steps/s) and <= 600 ms.
+executed prefix. Configs: ``realtime`` (I=5, J=2) and ``paper`` (I=10, J=5). Uses the shipped
+models when present, else freshly initialised ones of the shipped configuration (latency does not
+depend on the weights; said in the output). Targets on 2 CPU cores: <= 150 ms (one tick at ~6.7 steps/s) and <= 600 ms.
 """
 from __future__ import annotations
 

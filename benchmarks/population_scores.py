@@ -69,7 +69,8 @@ def main(argv: list[str] | None = None) -> int:
         raise SystemExit(f"error: {missing} are not shipped for {args.layout!r}; shipped: {', '.join(shipped)}")
     rows = [population_scores(args.layout, n, args.episodes, args.seed)
             for n in tqdm(names, desc=f"population scores {args.layout}", unit="policy")]
-    print(f"{args.layout}: team reward with each training partner, {args.episodes} episodes per seat, seed {args.seed}\n")
+    print(f"{args.layout}: team reward with each training partner, {args.episodes} episodes per seat, "
+          f"seed {args.seed}\n")
     print("| policy | mean over partners | partners scored 0 with | with bc_train |\n|---|---|---|---|")
     for r in rows:
         bc = "" if r["bc_train"] is None else f"{r['bc_train']:.1f}"

@@ -223,7 +223,8 @@ def main(argv: list[str] | None = None) -> int:
     rows = _kept_rows(args.json, args.episodes, args.seed, replaced) if args.merge else []
     for (m, lay, partner), res in zip(jobs, results):
         paper = _paper(m, lay) if partner == "human_proxy" else None
-        result = {"mean": None, "std": None, "episodes": 0, "shipped": False} if res is None else {**res, "shipped": True}
+        result = ({"mean": None, "std": None, "episodes": 0, "shipped": False} if res is None
+                  else {**res, "shipped": True})
         rows.append({"method": m.name, "layout": lay, "partner": partner, "paper": paper, **result})
     print(f"seeds: method {args.seed}/{args.seed + 2}, partner {args.seed + 1}/{args.seed + 3}; "
           f"{args.episodes} episodes of 400 steps per seat (both seats reported together)")

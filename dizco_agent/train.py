@@ -182,9 +182,11 @@ def train(kind: str, model_cfg: ModelConfig, dataset, run_dir: str | Path, loop:
         meta = json.loads(ckpt.with_suffix(".json").read_text())
         # train_steps may grow between calls (extend a run); anything else changes the run itself.
         # A field added since the checkpoint was written matches when it keeps its default.
-        as_json = lambda cfg: json.loads(json.dumps(asdict(cfg)))          # tuples -> lists, as stored
+        def as_json(cfg):  # tuples -> lists, as stored
+            return json.loads(json.dumps(asdict(cfg)))
         stored = {**as_json(type(model_cfg)()), **meta.get("config", {})}
-        same = lambda c: {k: v for k, v in c.items() if k != "train_steps"}
+        def same(c):
+            return {k: v for k, v in c.items() if k != "train_steps"}
         if meta.get("kind") != kind or same(stored) != same(as_json(model_cfg)):
             raise CheckpointError(f"{ckpt.name} in {run_dir} was made for another model (kind "
                                   f"{meta.get('kind')!r}, config {meta.get('config')}); use a new run_dir")

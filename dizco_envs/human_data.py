@@ -206,8 +206,9 @@ def convert(pickle_path: str | os.PathLike, split: str, layout: str = "counter_c
         starts = tuple(tuple(p[:2]) for p in compact[0][:2])
         notes["start_cells"] = int(starts != lay.start_positions)
         actions = np.array([[_action(a) for a in ast.literal_eval(j)] for j in g["joint_action"]], np.int8)
-        games.append(_make_game(layout, split, f"{HUMAN_LAYOUT_NAMES[layout]}/{run}/worker{worker}/round{int(round_num)}",
-                                (int(worker),), actions, compact, g["score"].to_numpy(), dict(notes)))
+        name = f"{HUMAN_LAYOUT_NAMES[layout]}/{run}/worker{worker}/round{int(round_num)}"
+        games.append(_make_game(layout, split, name, (int(worker),), actions, compact, g["score"].to_numpy(),
+                                dict(notes)))
     return games
 
 

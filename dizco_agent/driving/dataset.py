@@ -254,7 +254,8 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     try:
         cfg = ExpertDataConfig(episodes=a.episodes, n_vehicles=a.n_vehicles, ramp_vehicle=a.ramp_vehicle,
-                               randomize_ego=not a.fixed_ego, traffic_speed=tuple(a.traffic_speed), horizon=a.horizon, budget=a.budget,
+                               randomize_ego=not a.fixed_ego, traffic_speed=tuple(a.traffic_speed),
+                               horizon=a.horizon, budget=a.budget,
                                gamma=a.gamma, lane_change_cost=a.lane_change_cost, keep_lane_frac=a.keep_lane_frac,
                                target_speeds=tuple(a.target_speeds), seed=a.seed)
         out = collect(a.out, cfg, progress=not a.no_progress)

@@ -31,7 +31,8 @@ DEFAULT_PPO = Path(__file__).resolve().parent / "models" / "ppo_merge_n2.zip"
 
 def train_ppo(out: str | Path, steps: int = 100_000, seed: int = 0, n_envs: int = 4, ramp_vehicle: float = 0.5,
               traffic_speed: tuple[float, float] = ExpertDataConfig.traffic_speed,
-              target_speeds: tuple[float, ...] = ExpertDataConfig.target_speeds, progress: bool = True, chunk: int = 10_000, threads: int = 1,
+              target_speeds: tuple[float, ...] = ExpertDataConfig.target_speeds, progress: bool = True,
+              chunk: int = 10_000, threads: int = 1,
               command: str = "python -m dizco_agent.driving.ppo"):
     """Train and save (``out``, an SB3 ``.zip``); returns the model.
 
@@ -73,9 +74,10 @@ def train_ppo(out: str | Path, steps: int = 100_000, seed: int = 0, n_envs: int 
     atomic_write(out, lambda tmp: _save(model, tmp))
     partial.unlink(missing_ok=True)
     final = _recent_return(model)
-    record = {"command": command, "config": {"steps": steps, "seed": seed, "n_envs": n_envs, "ramp_vehicle": ramp_vehicle,
-                                             "traffic_speed": list(traffic_speed), "target_speeds": list(target_speeds),
-                                             "n_vehicles": 2, "randomize_ego": True},
+    record = {"command": command,
+              "config": {"steps": steps, "seed": seed, "n_envs": n_envs, "ramp_vehicle": ramp_vehicle,
+                         "traffic_speed": list(traffic_speed), "target_speeds": list(target_speeds),
+                         "n_vehicles": 2, "randomize_ego": True},
               "timesteps": int(model.num_timesteps), "final_mean_return": None if np.isnan(final) else round(final, 3),
               "wall_s_this_run": round(time.time() - start, 1)}
     atomic_write_json(out.with_suffix(".json"), record)

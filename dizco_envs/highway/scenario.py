@@ -130,7 +130,8 @@ class MergeConfig:
             raise ValueError(f"randomize_ego must be a bool, got {self.randomize_ego!r}")
         speeds = tuple(float(v) for v in self.traffic_speed) if np.ndim(self.traffic_speed) == 1 else ()
         if len(speeds) != 2 or not 0.0 < speeds[0] <= speeds[1] <= 40.0:
-            raise ValueError(f"traffic_speed must be (low, high) m/s with 0 < low <= high <= 40, got {self.traffic_speed!r}")
+            raise ValueError("traffic_speed must be (low, high) m/s with 0 < low <= high <= 40, "
+                             f"got {self.traffic_speed!r}")
         object.__setattr__(self, "traffic_speed", speeds)
         grid = tuple(float(v) for v in self.target_speeds) if np.ndim(self.target_speeds) == 1 else ()
         if len(grid) < 2 or any(b <= a for a, b in zip(grid, grid[1:])) or not 0.0 <= grid[0] or grid[-1] > 40.0:

@@ -85,7 +85,8 @@ def test_learner_keeps_replanning_every_two_steps_whatever_the_planner_default()
 
 def test_weighted_loss_counts_only_labelled_steps():
     edm, x0 = EDM(0.5), torch.randn(3, 32, 6)
-    net = lambda x, c, cond: x * 0.3                           # per step: no step sees another
+    def net(x, c, cond):  # per step: no step sees another
+        return x * 0.3
     weight = torch.zeros(3, 32, 1)
     weight[:, :10] = 1
     other = x0.clone()

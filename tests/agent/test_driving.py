@@ -90,7 +90,8 @@ def test_lane_change_cost_lowers_only_lane_change_rewards():
 def test_keep_lane_planner_never_simulates_a_lane_change():
     env = highway_merge_v0.parallel_env(n_vehicles=3, idm_vehicles="others")
     env.reset(seed=2)
-    free, boxed = OptimisticPlanner(TreeSearchConfig(budget=25)), OptimisticPlanner(TreeSearchConfig(budget=25, keep_lane=True))
+    free = OptimisticPlanner(TreeSearchConfig(budget=25))
+    boxed = OptimisticPlanner(TreeSearchConfig(budget=25, keep_lane=True))
     free.plan(env.scenario, 0)
     plan = boxed.plan(env.scenario, 0)
     assert 0 in free.root.children                                     # LANE_LEFT is available here

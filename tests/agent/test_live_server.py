@@ -299,7 +299,9 @@ def test_two_games_at_once_and_a_third_is_refused_when_full():
             assert len(info["running"]) == 2 and all(g["ticking"] for g in info["running"])
             for ws, key in ((a, 1), (b, 3)):
                 await ws.send_json({"type": "action", "action": key})
-            ends = [[json.loads(m.data) async for m in ws][-1] for ws in (a, b)]
+            ends = []
+            for ws in (a, b):  # an async comprehension nested in a plain one needs Python 3.11
+                ends.append([json.loads(m.data) async for m in ws][-1])
             assert [e["summary"]["ended"] for e in ends] == ["finished", "finished"]
             assert [e["summary"]["keys_received"] for e in ends] == [1, 1]
             assert (await (await client.get("/api/games")).json())["running"] == []

@@ -202,7 +202,8 @@ def test_world_model_guidance_variants_are_the_named_drops():
     acts, partner = torch.randint(0, 6, (2, H)), torch.tensor([1, 2])
     x, sigma = torch.randn(2, H, 20, 8, 5), torch.full((2,), 0.7)
     cfg = SamplerConfig(steps=1, sigma_max=0.7, sigma_min=0.7)   # one Euler step to 0 returns D itself
-    g = lambda: torch.Generator().manual_seed(0)
+    def g():
+        return torch.Generator().manual_seed(0)
     x0 = sample(lambda xx, s: xx, x.shape, cfg, g())          # the noise sample() starts from
     assert torch.allclose(x0, torch.randn(x.shape, generator=g()) * 0.7)
     composed = wm.sample(state, acts, partner, cfg, {"actions": 1.5, "partner": 0.5}, g())
@@ -251,7 +252,8 @@ def test_sampler_on_a_gaussian_recovers_mean_and_std():
     """With the exact denoiser of N(mu, s^2), D = mu + s^2 / (s^2 + sigma^2) (x - mu), the
     probability-flow ODE carries N(0, sigma_max^2) to N(mu, s^2)."""
     mu, sd = 1.5, 0.4
-    denoise = lambda x, s: mu + sd ** 2 / (sd ** 2 + s.view(-1, 1) ** 2) * (x - mu)
+    def denoise(x, s):
+        return mu + sd ** 2 / (sd ** 2 + s.view(-1, 1) ** 2) * (x - mu)
     out = sample(denoise, (8192, 1), SamplerConfig(steps=24, solver="heun"), torch.Generator().manual_seed(0))
     assert abs(out.mean().item() - mu) < 0.02 and abs(out.std().item() / sd - 1) < 0.05
 

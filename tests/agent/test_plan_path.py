@@ -59,7 +59,8 @@ def test_null_plan_gives_no_path_and_the_world_model_trains_with_it():
     assert cond["path"].shape == (2, 4, model.width, model.height)
     assert cond["path"][0].sum() == 4 and cond["path"][1].sum() == 0
     future = torch.zeros(2, 4, len(model.dynamic), model.width, model.height)
-    batch = {"state": lay_planes, "future": future, "ego_actions": plan.clamp(max=5), "partner_id": torch.tensor([0, 1])}
+    batch = {"state": lay_planes, "future": future, "ego_actions": plan.clamp(max=5),
+             "partner_id": torch.tensor([0, 1])}
     model.fit_normalizer([batch])
     loss = model.loss(batch)
     loss.backward()

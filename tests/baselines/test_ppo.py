@@ -73,7 +73,8 @@ def test_init_from_starts_the_policy_at_a_shipped_actor(ppo_dirs):
     cfg = ppo.PPOConfig(name="student", hidden=(32, 32), init_from="teacher")
     fresh = PPO("MlpPolicy", env, policy_kwargs={"net_arch": [32, 32]}, device="cpu", seed=2)
     obs = torch.as_tensor(env.reset())
-    logits = lambda m: m.policy.get_distribution(obs).distribution.logits.detach()
+    def logits(m):
+        return m.policy.get_distribution(obs).distribution.logits.detach()
     assert not torch.allclose(logits(fresh), logits(source), atol=2e-2)
     ppo.init_actor_weights(fresh, cfg)
     assert torch.allclose(logits(fresh), logits(source), atol=2e-2)   # fp16 round trip

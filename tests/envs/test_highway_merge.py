@@ -32,7 +32,8 @@ def _trace(env, seed, actions):
 
 
 def test_same_seed_same_episode_other_seed_differs():
-    make = lambda: highway_merge_v0.parallel_env(n_vehicles=5, idm_vehicles="others")
+    def make():
+        return highway_merge_v0.parallel_env(n_vehicles=5, idm_vehicles="others")
     actions = [3, 1, 0, 1, 2, 1]
     a, b, c = _trace(make(), 7, actions), _trace(make(), 7, actions), _trace(make(), 8, actions)
     assert np.array_equal(a, b)
@@ -106,7 +107,8 @@ def test_horizon_truncates():
 
 
 def test_idm_agent_ignores_actions():
-    make = lambda: highway_merge_v0.parallel_env(n_vehicles=3, idm_vehicles="others", idm_agents=(0,))
+    def make():
+        return highway_merge_v0.parallel_env(n_vehicles=3, idm_vehicles="others", idm_agents=(0,))
     a = _trace(make(), 1, [3, 3, 0, 0])
     b = _trace(make(), 1, [4, 4, 2, 2])
     assert np.array_equal(a, b)
