@@ -12,10 +12,10 @@ nearest free counter; a counter passer drops items on a central counter when tha
 shorter than walking round. Empty hands: the style's task priorities, each counting what the
 partner already carries, taking items left on counters before new ones from dispensers.
 
-Steering uses ``navigation.approach_table``. A partner in the way is walked round when that is
-short; otherwise the player waits a random few steps (a steady style: always ``STEADY_WAIT``),
-then goes round the long way. After a collision it steps aside at random, so two players never
-lock each other in.
+Steering uses ``navigation.approach_table`` (per-layout tables: ``scripted_kitchen``). A partner
+in the way is walked round when that is short; otherwise the player waits a random few steps (a
+steady style: always ``STEADY_WAIT``), then goes round the long way. After a collision it steps
+aside at random, so two players never lock each other in.
 
 A ``ScriptedPolicy`` keeps memory per row (kitchen k is row k until ``reset()``), so each seat
 needs its own instance; ``seed(seed)`` makes its random choices reproducible.
@@ -23,8 +23,7 @@ needs its own instance; ``seed(seed)`` makes its random choices reproducible.
 from __future__ import annotations
 
 import functools
-from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import Enum
 from types import MappingProxyType
 
@@ -34,14 +33,14 @@ from dizco_envs.overcooked.constants import MAX_INGREDIENTS, NUM_ACTIONS, Action
 from dizco_envs.overcooked.decode import decode_lossless
 from dizco_envs.overcooked.layouts import Layout, load_layout
 from dizco_envs.overcooked.lossless import NUM_CHANNELS
-from dizco_envs.overcooked.navigation import UNREACHABLE, approach_table, floor_distances
+from dizco_envs.overcooked.navigation import UNREACHABLE
 from dizco_envs.overcooked.observations import ObsType
 from dizco_envs.overcooked.state import EngineState
 
 from .policy import PolicyBase
+from .scripted_kitchen import MOVES, kitchen_tables
 
 PASS_MARGIN = 4           # pass an item when the counter is at least this many steps closer than its use
-PASS_MIN_DETOUR = 4       # a pass counter joins floor cells at least this far apart by walking
 PASS_PATIENCE = 15        # steps a passer leaves its passed item to the partner before using it itself
 DETOUR_SLACK = 2          # go round a partner in the way when that costs at most this many extra steps
 MAX_WAIT = 3              # otherwise wait up to this many steps (drawn at random) for it to move...
@@ -49,11 +48,8 @@ STEADY_WAIT = 2           # ...or exactly this many, for a steady style (no rand
 DETOUR_COMMIT = 3         # ...then go round the long way, until this many steps after it moved
 PARKED_STEPS = 5          # a partner this long on one cell is parked: use other dispensers and pots
 EGO, PARTNER = 0, 1
-MOVES = (Action.NORTH, Action.SOUTH, Action.EAST, Action.WEST)
 STAY, INTERACT = int(Action.STAY), int(Action.INTERACT)
 _INGREDIENT_DELTA = {Obj.ONION: (1, 0), Obj.TOMATO: (0, 1)}
-_DISPENSER_OF = {Obj.ONION: Terrain.ONION_DISPENSER, Obj.TOMATO: Terrain.TOMATO_DISPENSER,
-                 Obj.DISH: Terrain.DISH_DISPENSER}
 
 
 class Task(Enum):
@@ -107,50 +103,6 @@ SCRIPTED_STYLES: MappingProxyType[str, ScriptedStyle] = MappingProxyType({s.name
 )})
 
 
-@dataclass(eq=False)
-class _Kitchen:
-    """Per-layout lookup tables for planning (built once per layout)."""
-
-    layout: Layout
-    action: np.ndarray                 # (N, N) next action towards using a cell
-    cost: np.ndarray                   # (N, N) steps before INTERACT
-    spots: tuple[np.ndarray, ...]      # per cell, the floor cells it can be used from
-    only_spot: np.ndarray              # (N,) the one floor cell a cell can be used from (-1: several or none)
-    serving: np.ndarray
-    dispensers: dict[Obj, np.ndarray]
-    pass_counters: np.ndarray          # counters joining floor cells far apart by walking
-    _detours: dict[tuple[int, int], np.ndarray] = field(default_factory=dict)
-
-    def detour_distances(self, target: int, blocked: int) -> np.ndarray:
-        """(N,) steps to a cell from which ``target`` can be used, never through ``blocked``."""
-        if (target, blocked) not in self._detours:
-            dist = np.full(self.layout.num_cells, UNREACHABLE, np.int64)
-            queue = deque(int(c) for c in self.spots[target] if c != blocked)
-            dist[list(queue)] = 0
-            while queue:
-                c = queue.popleft()
-                for a in MOVES:
-                    nxt = self.layout.move_table[c, a]
-                    if nxt not in (c, blocked) and dist[nxt] == UNREACHABLE:
-                        dist[nxt] = dist[c] + 1
-                        queue.append(nxt)
-            self._detours[target, blocked] = dist
-        return self._detours[target, blocked]
-
-
-@functools.lru_cache(maxsize=None)
-def _kitchen(layout: Layout) -> _Kitchen:
-    floor = layout.terrain == Terrain.FLOOR
-    spots = tuple(np.flatnonzero((layout.facing_cell == c).any(axis=1) & floor) for c in range(layout.num_cells))
-    dist = floor_distances(layout)
-    passes = [c for c in layout.counter_cells if dist[np.ix_(spots[c], spots[c])].max(initial=0) >= PASS_MIN_DETOUR]
-    return _Kitchen(layout, *approach_table(layout), spots=spots,
-                    only_spot=np.array([s[0] if s.size == 1 else -1 for s in spots], np.int64),
-                    serving=np.flatnonzero(layout.terrain == Terrain.SERVING),
-                    dispensers={o: np.flatnonzero(layout.terrain == t) for o, t in _DISPENSER_OF.items()},
-                    pass_counters=np.array(passes, np.int64))
-
-
 class _Memory:
     """What a policy remembers per kitchen (row) between steps."""
 
@@ -175,7 +127,7 @@ class ScriptedPolicy(PolicyBase):
         self.layout = load_layout(layout) if isinstance(layout, str) else layout
         self.name = f"scripted_{style.name}"   # the name the policy registry lists it under
         self.obs_shape = (self.layout.width, self.layout.height, NUM_CHANNELS)
-        self._kitchen = _kitchen(self.layout)
+        self._kitchen = kitchen_tables(self.layout)
         self._destination = {Obj.SOUP: lambda s, b: self._nearest(s, b, self._kitchen.serving),
                              Obj.DISH: self._pot_for_dish, Obj.ONION: self._pot_for_ingredient,
                              Obj.TOMATO: self._pot_for_ingredient}
