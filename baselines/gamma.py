@@ -19,7 +19,7 @@ human-like training partners (``--ha-stand-ins``: by default bc_train and the sc
 the shipped model uses bc_train alone, the BC of the human train games, because with the scripted
 styles' 688 of 800 chunks its cooperator scored 0 with bc_train), and the metadata says so.
 
-Cooperators are ordinary PPO runs against ``load_gamma_partner`` (families ``gamma``, ``gamma_ha``).
+Cooperators are ordinary PPO runs against ``gamma_policy.load_gamma_partner`` (families ``gamma``, ``gamma_ha``).
 """
 from __future__ import annotations
 
@@ -41,12 +41,10 @@ from dizco_envs.atomic_file import atomic_write, atomic_write_json
 from dizco_envs.human_data import HUMAN_LAYOUT_NAMES
 from dizco_envs.overcooked.constants import NUM_ACTIONS
 from dizco_envs.overcooked.layouts import load_layout
-from dizco_envs.overcooked.observations import ObsType
 
 from . import config_cli
 from . import gamma_data as gd
 from .neural import CheckpointError
-from .policy import PolicyBase
 
 CHECKPOINTS = Path(__file__).resolve().parent / "checkpoints"
 NAMES = ("gamma_vae", "gamma_vae_ha")
@@ -244,77 +242,6 @@ def load_vae(
                               f"or are corrupt ({e})") from None
     model.eval()
     return model, meta, bank
-
-
-# ----------------------------------------------------------------------------- acting
-class VAEPolicy(PolicyBase):
-    """Plays one seat by sampling pi(a | obs, z), with one z per kitchen (row) held for an episode."""
-
-    obs_type = ObsType.LOSSLESS
-
-    def __init__(self, model: GammaVAE, meta: dict[str, Any], bank: tuple[np.ndarray, np.ndarray] | None = None,
-                 seed: int = 0):
-        self.model, self.meta, self.bank = model, meta, bank
-        self.name = meta.get("name", KIND)
-        self.obs_shape = tuple(model.obs_shape)
-        self.z: torch.Tensor | None = None
-        self.seed(seed)
-
-    def seed(self, seed: int) -> None:
-        self.rng = np.random.default_rng(seed)
-        self.generator = torch.Generator().manual_seed(seed)
-
-    def sample_z(self, n: int) -> torch.Tensor:
-        """GAMMA: z ~ N(0, I). HA: a random stored chunk posterior, then a sample from it."""
-        eps = torch.randn((n, self.model.latent_dim), generator=self.generator)
-        if self.bank is None:
-            return eps
-        k = self.rng.integers(len(self.bank[0]), size=n)
-        return torch.from_numpy(self.bank[0][k]) + torch.from_numpy(self.bank[1][k]) * eps
-
-    def reset(self) -> None:
-        self.z = None
-
-    def reset_rows(self, rows: np.ndarray) -> None:
-        """New z for the given kitchens (an index array or a boolean mask), e.g. at their episode end."""
-        if self.z is None:
-            return
-        idx = np.flatnonzero(rows) if np.asarray(rows).dtype == bool else np.asarray(rows, np.int64)
-        if idx.size:
-            self.z[idx] = self.sample_z(idx.size)
-
-    @torch.no_grad()
-    def act_batch(self, observations: np.ndarray) -> np.ndarray:
-        obs = self._check(observations, batched=True)
-        if self.z is None or len(self.z) != len(obs):
-            self.z = self.sample_z(len(obs))
-        probs = torch.softmax(self.model.logits(torch.from_numpy(obs), self.z), -1)
-        return torch.multinomial(probs, 1, generator=self.generator)[:, 0].numpy()
-
-
-class VAEPartner:
-    """Partner function for ``PartnerVecEnv``: the VAE policy on the partner seat's lossless view."""
-
-    def __init__(self, policy: VAEPolicy, num_kitchens: int):
-        self.policy = policy
-        self.policy.z = policy.sample_z(num_kitchens)
-
-    def __call__(self, views) -> np.ndarray:
-        return self.policy.act_batch(views(ObsType.LOSSLESS))
-
-    def episode_end(self, done: np.ndarray) -> None:
-        self.policy.reset_rows(np.asarray(done, bool))
-
-
-def load_gamma_policy(name: str, layout: str, seed: int = 0) -> VAEPolicy:
-    if name not in NAMES:
-        raise ValueError(f"unknown GAMMA model {name!r}; valid: {', '.join(NAMES)}")
-    return VAEPolicy(*load_vae(CHECKPOINTS / layout / name, layout=layout), seed=seed)
-
-
-def load_gamma_partner(name: str, layout: str, num_kitchens: int, seed: int = 0) -> VAEPartner:
-    """The pool hook for ``ppo.make_env``: ``partners="gamma_vae"`` or ``"gamma_vae_ha"``."""
-    return VAEPartner(load_gamma_policy(name, layout, seed), num_kitchens)
 
 
 # ----------------------------------------------------------------------------- training

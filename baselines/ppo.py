@@ -220,7 +220,7 @@ def make_env(cfg: PPOConfig, entropy_members: list | None = None):
             return PopulationEntropyBonus(env, members, cfg.entropy_alpha, ramp=cfg.entropy_ramp)
         return env
     if cfg.partners in ("gamma_vae", "gamma_vae_ha"):   # GAMMA: partners sampled from the generative model
-        from .gamma import load_gamma_partner
+        from .gamma_policy import load_gamma_partner
         partner = load_gamma_partner(cfg.partners, cfg.layout, cfg.num_kitchens, seed=cfg.seed)
     elif cfg.prioritized_beta > 0:
         from .mep import PrioritizedPartner

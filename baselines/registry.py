@@ -78,7 +78,7 @@ def load(name: str, layout: str = "counter_circuit", agent: str = "player_0", se
         from .scripted import scripted_policy
         return scripted_policy(name[len("scripted_"):], layout, seed=seed)
     if name.startswith("gamma_vae"):   # GAMMA's generative partner model: its own checkpoint format
-        from .gamma import load_gamma_policy
+        from .gamma_policy import load_gamma_policy
         return load_gamma_policy(name, layout, seed=seed)
     actor, meta = load_actor(CHECKPOINTS / layout / name, layout=layout)
     if meta.kind not in LOADERS:

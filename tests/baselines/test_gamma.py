@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from baselines import gamma, gamma_data as gd
+from baselines import gamma, gamma_data as gd, gamma_policy
 from baselines.neural import CheckpointError
 from dizco_envs.sb3_vec import PartnerVecEnv
 
@@ -125,9 +125,9 @@ def test_checkpoint_round_trip_and_layout_mismatch(tmp_dirs):
     with pytest.raises(CheckpointError, match="trained on layout 'counter_circuit', not 'multi_strategy'"):
         gamma.load_vae(stem, layout="multi_strategy")
     with pytest.raises(CheckpointError, match="is missing"):
-        gamma.load_gamma_partner("gamma_vae_ha", "counter_circuit", 2)
+        gamma_policy.load_gamma_partner("gamma_vae_ha", "counter_circuit", 2)
     with pytest.raises(ValueError, match="unknown GAMMA model"):
-        gamma.load_gamma_partner("gamma_vea", "counter_circuit", 2)
+        gamma_policy.load_gamma_partner("gamma_vea", "counter_circuit", 2)
     stem.with_suffix(".safetensors").write_bytes(b"not a safetensors file")
     with pytest.raises(CheckpointError, match="corrupt"):
         gamma.load_vae(stem)
@@ -145,7 +145,7 @@ def test_probe_evaluates_each_shipped_vae_on_given_chunks(tmp_dirs):
 
 def test_vae_partner_acts_and_resamples_z_at_episode_end(tmp_dirs):
     _export(tmp_dirs)
-    partner = gamma.load_gamma_partner("gamma_vae", "counter_circuit", num_kitchens=4, seed=0)
+    partner = gamma_policy.load_gamma_partner("gamma_vae", "counter_circuit", num_kitchens=4, seed=0)
     env = PartnerVecEnv(4, partner=partner, horizon=5)
     env.reset()
     for _ in range(4):
@@ -166,7 +166,7 @@ def test_vae_partner_acts_and_resamples_z_at_episode_end(tmp_dirs):
 def test_ha_partner_samples_from_the_stored_posteriors(tmp_dirs):
     mus = np.array([[5.0, 5.0], [-5.0, -5.0]], np.float32)
     _export(tmp_dirs, name="gamma_vae_ha", bank=(mus, np.full_like(mus, 1e-3)))
-    partner = gamma.load_gamma_partner("gamma_vae_ha", "counter_circuit", num_kitchens=64, seed=0)
+    partner = gamma_policy.load_gamma_partner("gamma_vae_ha", "counter_circuit", num_kitchens=64, seed=0)
     z = partner.policy.z.numpy()
     near = np.abs(np.abs(z) - 5.0).max()
     assert near < 0.05 and len({tuple(np.sign(r)) for r in z}) == 2
