@@ -94,7 +94,7 @@ def _gamma_ha(layout: str) -> list[PPOConfig]:
 # at a self-play return of 0). On counter circuit members 3-5 were trained too and all three
 # learnt nothing (self-play return 0 throughout; without the bonus member 3's seed and budget reach
 # 79 in self-play: the bonus is against earlier members that already cook, so it pays a newcomer for
-# the actions they do not take; README), so that layout keeps three. New members are not training
+# the actions they do not take; docs/agent_results.md), so that layout keeps three. New members are not training
 # partners (the manifest lists counter circuit's members 0-2).
 MEP_SEEDS = {"counter_circuit": (0, 1, 2), "multi_strategy": (0, 1, 2, 3, 4, 5)}
 MEP_STEPS = 4_000_000

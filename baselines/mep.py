@@ -9,7 +9,7 @@ the weight is ``alpha * (1 - shaped_coef)`` instead: 0 while the shaped reward t
 members that already cook, and a newcomer is paid for every action they do not take before it
 has found a soup (MEP proper trains its members together, so early on the bonus is level). On
 counter circuit the ramp did not save a member whose seed finds soups only after the shaping has
-gone (the README has the figures). ``baselines.mep_joint`` trains the members together instead,
+gone (docs/agent_results.md has the figures). ``baselines.mep_joint`` trains the members together instead,
 each round against the others' policies of the round before.
 Stage 2 trains the best response against all members' init / mid / final checkpoints with
 prioritized sampling: a partner is drawn with probability proportional to

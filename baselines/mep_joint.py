@@ -3,7 +3,7 @@
 Trained one after another (``baselines.mep``), each member's population-entropy bonus is
 against earlier members that already cook, so a newcomer is paid for every action they do not
 take before it has found a soup of its own: on counter circuit later members learnt nothing
-(README). MEP proper (Zhao et al. 2023) trains the members together, so early on every member
+(docs/agent_results.md). MEP proper (Zhao et al. 2023) trains the members together, so early on every member
 is near uniform and the bonus is level; it only starts to separate conventions once they exist.
 
 Here the K members (``PPOConfig.entropy_peers``, names ``<prefix>_s<k>``) train in rounds of

@@ -76,7 +76,7 @@ class ScriptedStyle:
     # a learner imitating a style copies its random choices as noise (the DiZCo proposer's first
     # action is onion_first's in 81% of windows with the partner within 2 cells, 98% otherwise:
     # benchmarks.proposer_agreement). Imitating the steady style did not make DiZCo play better
-    # (README), so the shipped models learn from the plain ones. The step aside after a collision
+    # (docs/agent_results.md), so the shipped models learn from the plain ones. The step aside after a collision
     # stays random: made deterministic too (the first free move), onion_first lost 16.4 +- 6.6
     # over multi-strategy's training partners, locked with some of them.
     steady: bool = False

@@ -30,7 +30,7 @@ class DataConfig:
     layout: str = "counter_circuit"
     # The cooperator whose seat is the ego: any shipped policy but the held-out ones. "expert" (the
     # PPO best response to the population) made the first data; the shipped world models and
-    # proposers learn from the scripted player that plays best with the training population (README).
+    # proposers learn from the scripted player that plays best with the training population (docs/agent_results.md).
     expert: str = "expert"
     episodes_per_partner: int = 40     # 400-step episodes of the expert with each training partner
     episodes_per_shard: int = 20

@@ -25,7 +25,7 @@ at N = 4 (75%), so the shipped data keeps the default 0.
 ``keep_lane_frac`` (``--keep-lane-frac 0.5``) instead forbids lane changes in a seeded share of
 the episodes (``TreeSearchConfig.keep_lane``), keeping the overtaking of the rest: the expert
 braked in 301 of 4,219 such decisions, and a model trained on them brakes behind a slow car, but
-composed it still changes lane into a car beside it (``benchmarks.driving_probe``; README), so
+composed it still changes lane into a car beside it (``benchmarks.driving_probe``; docs/driving_results.md), so
 the shipped data keeps 0 here too.
 
 Crashes: an episode where the expert crashed is kept on disk (``end = "crash"``) but, by

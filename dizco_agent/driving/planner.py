@@ -36,7 +36,7 @@ smoothed into a distribution over the available actions (``product_alpha`` pseud
 unconditional model's votes likewise give p(a), and the action of the largest
 sum_k log p(a | c_k) - (K - 1) log p(a) is played (ties: lower id). An action one vehicle's
 model never predicts is then all but ruled out whatever the others predict. Measured
-(``benchmarks.driving --methods dizco_product``; README): no better than eq. 5, because the
+(``benchmarks.driving --methods dizco_product``; docs/driving_results.md): no better than eq. 5, because the
 shipped model has no braking to fall back on once a lane change is vetoed.
 
 Decisions are deterministic for a given ``seed``: the noise generator is reseeded by ``reset()``.
