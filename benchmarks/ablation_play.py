@@ -17,13 +17,13 @@ from typing import Iterable
 import numpy as np
 from tqdm import tqdm
 
-from dizco_agent.config import Aggregate
+from dizco_agent.config import Aggregate, PartnerMode
 
 from .ablation_common import (HELD_OUT, PROPOSERS, WORLD_MODELS, Models, Variant, add_common, add_planner,
                               check_engine_partner, fmt, hypotheses_for, new_figure, planner_from, play_cell,
                               save_figure, training_partners)
 
-PARTNER_MODES = ("unconditional", "infer", "oracle")
+PARTNER_MODES = tuple(m.value for m in PartnerMode)
 
 
 @dataclass(frozen=True)

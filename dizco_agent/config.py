@@ -136,6 +136,14 @@ class Aggregate(str, Enum):
     MEAN = "mean"      # the best mean over a candidate's J futures
 
 
+class PartnerMode(str, Enum):
+    """Which partner condition the world model imagines with (``DizcoPolicy``)."""
+
+    UNCONDITIONAL = "unconditional"   # the dropped id: CFG's null condition, any partner
+    INFER = "infer"                   # a posterior over the training partners' ids from the recent play
+    ORACLE = "oracle"                 # the true training partner's id (evaluation with training partners)
+
+
 @dataclass(frozen=True)
 class PlannerConfig:
     """Algorithm 1's knobs. Paper (offline): I=10, J=5; real time: I=5, J=2; H=32, H_plan=8, rtg=150.
@@ -181,7 +189,7 @@ class PlannerConfig:
     # (search-rule ablation, --world-guidance 2.0): counter circuit 98.8 vs 91.2 at 1,
     # multi-strategy 82.5 vs 90.0; not better on both layouts, so 1.
     world_guidance: float = 1.0
-    partner_mode: str = "infer"        # "unconditional" | "infer" | "oracle"
+    partner_mode: PartnerMode = PartnerMode.INFER
     aggregate: Aggregate = Aggregate.MAX   # rank candidates by their best or mean imagined return
     # The rest of the previously chosen plan re-enters the search as a candidate that wins ties.
     warm_start: bool = False
@@ -238,6 +246,11 @@ class PlannerConfig:
                              f"grounded_steps={self.grounded_steps}")
         if self.grounded_steps is not None and self.grounded_steps < 1:
             raise ValueError(f"grounded_steps must be None or >= 1, got {self.grounded_steps}")
+        try:
+            object.__setattr__(self, "partner_mode", PartnerMode(self.partner_mode))
+        except ValueError:
+            raise ValueError(f"unknown partner_mode {self.partner_mode!r}; valid: "
+                             f"{', '.join(m.value for m in PartnerMode)}") from None
         try:
             object.__setattr__(self, "aggregate", Aggregate(self.aggregate))
         except ValueError:

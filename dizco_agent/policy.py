@@ -35,7 +35,7 @@ from dizco_envs.overcooked.lossless import encode_lossless
 from dizco_envs.overcooked.observations import ObsType
 from dizco_envs.overcooked_v0 import AGENTS
 
-from .config import PlannerConfig, RuntimeConfig, planner_and_runtime
+from .config import PartnerMode, PlannerConfig, RuntimeConfig, planner_and_runtime
 from .dataset import dynamic_planes, full_planes
 from .planning.inverse_dynamics import InverseDynamics
 from .planning.reward import PlaneReward, planner_reward
@@ -43,7 +43,6 @@ from .planning.search import PartnerCondition, search
 from .runtime import AgentRuntime
 
 CHECKPOINTS = Path(__file__).resolve().parent / "checkpoints"
-PARTNER_MODES = ("unconditional", "infer", "oracle")
 
 
 def pick_device(name: str) -> torch.device:
@@ -117,13 +116,11 @@ class DizcoPolicy(PolicyBase):
                  partner_inference=None, oracle_partner: int | None = None, value_model=None):
         if agent not in AGENTS:
             raise ValueError(f"unknown agent {agent!r}; agents are {', '.join(AGENTS)}")
-        if planner.partner_mode not in PARTNER_MODES:
-            raise ValueError(f"unknown partner_mode {planner.partner_mode!r}; valid: {', '.join(PARTNER_MODES)}")
         if planner.plan_steps > planner.horizon:
             raise ValueError(f"plan_steps {planner.plan_steps} exceeds the horizon {planner.horizon}")
         if planner.value_steps is not None and value_model is None:
             raise ValueError("PlannerConfig.value_steps needs a value model (value_model=...)")
-        if planner.partner_mode == "oracle" and oracle_partner is None:
+        if planner.partner_mode is PartnerMode.ORACLE and oracle_partner is None:
             raise ValueError("partner_mode 'oracle' needs oracle_partner (a training partner id)")
         self.layout = load_layout(layout)
         self.obs_shape = (self.layout.width, self.layout.height, 26)
@@ -164,7 +161,7 @@ class DizcoPolicy(PolicyBase):
                                         f"python -m dizco_agent.train_models --layout {layout} --model value")
             value, _ = load_model(folder / "value", kind="value", layout=layout, device=device)
         inference = None
-        if planner.partner_mode == "infer":
+        if planner.partner_mode is PartnerMode.INFER:
             from .planning.partner_inference import PartnerInference
             inference = PartnerInference(layout)
         return cls(layout, world, proposer, planner, runtime, agent=agent, partner_inference=inference,
@@ -216,9 +213,9 @@ class DizcoPolicy(PolicyBase):
 
     def _partner_condition(self) -> PartnerCondition:
         mode = self.planner_cfg.partner_mode
-        if mode == "oracle":
+        if mode is PartnerMode.ORACLE:
             return PartnerCondition.single(self.oracle_partner)
-        if mode == "infer" and self.partner_inference is not None:
+        if mode is PartnerMode.INFER and self.partner_inference is not None:
             while self._transitions:              # deque: appended by act, drained here (thread-safe)
                 prev, nxt = self._transitions.popleft()
                 self.partner_inference.update_transition(prev, nxt, ego_seat=0)

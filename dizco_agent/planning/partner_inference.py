@@ -1,6 +1,6 @@
 """Online partner inference: which training partner does the real partner play like?
 
-Why: the world model is conditioned on a partner id (``PlannerConfig.partner_mode = "infer"``);
+Why: the world model is conditioned on a partner id (``PlannerConfig.partner_mode = PartnerMode.INFER``);
 at test time the partner is new, so we condition on the training partners that best explain
 its recent behaviour, or compose several (paper eq. 3) with the ``mix`` weights.
 

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from baselines import registry
-from dizco_agent.config import PlannerConfig, ProposerConfig, RuntimeConfig, WorldModelConfig
+from dizco_agent.config import PartnerMode, PlannerConfig, ProposerConfig, RuntimeConfig, WorldModelConfig
 from dizco_agent.models.proposer import ActionProposer
 from dizco_agent.models.world_model import WorldModel
 from dizco_agent.policy import DizcoPolicy
@@ -55,8 +55,9 @@ def test_bad_inputs():
         agent.act(np.zeros((6, 5, 26), np.float32))
     with pytest.raises(ValueError, match="not a valid kitchen"):
         agent.act(np.zeros((8, 5, 26), np.float32))
-    with pytest.raises(ValueError, match="unknown partner_mode"):
+    with pytest.raises(ValueError, match="unknown partner_mode 'telepathy'; valid: unconditional, infer, oracle"):
         _tiny_agent(partner_mode="telepathy")
+    assert PlannerConfig(partner_mode="infer").partner_mode is PartnerMode.INFER   # CLI / JSON strings coerce
     with pytest.raises(ValueError, match="unknown DiZCo setting"):
         DizcoPolicy.from_pretrained("counter_circuit", warp_drive=True)
     with pytest.raises(FileNotFoundError, match="no shipped DiZCo models"):
