@@ -22,7 +22,7 @@ from dizco_agent.models.proposer import ActionProposer
 from dizco_agent.train import CheckpointError
 from dizco_agent.windows import WindowDataset
 
-from .test_models import tiny_proposer
+from .model_stubs import tiny_proposer
 from .test_train_models import tiny_workspace
 
 PARTNERS = [PartnerEntry("scripted_onion_first", 0), PartnerEntry("scripted_lazy", 1)]
