@@ -3,10 +3,13 @@
     dizco data human                         convert the 2019 human trials (shipped already)
     dizco data dizco --layout L              roll out the expert with every training partner
     dizco data dagger --layout L --out DIR   the proposer drives, the expert takes over (DAgger)
+    dizco data driving --out DIR             tree-search expert episodes on the two-vehicle merge
     dizco train family F --layout L          a PPO family: selfplay, fcp, ppo_bc, mep, comedi, expert
     dizco train bc --all                     the BC policies and the held-out human proxy
     dizco train manifest --layout L          (re)write the training-population manifest
     dizco train models --layout L --model M  the DiZCo world model / action proposer / state value
+    dizco train driving --data DIR ...       the merge's trajectory world model
+    dizco train driving_ppo                  the merge's PPO baseline (trained on 2 vehicles)
     dizco evaluate B [args]                  a benchmark: crossplay, env_speed, ... (python -m benchmarks.B)
     dizco play --partner P [--record DIR]    play live in the browser with an agent
 
@@ -34,6 +37,21 @@ def _dizco_data(rest: list[str]) -> int:
 def _dagger(rest: list[str]) -> int:
     from dizco_agent import dagger
     return dagger.main(rest)
+
+
+def _driving_data(rest: list[str]) -> int:
+    from dizco_agent.driving import dataset
+    return dataset.main(rest)
+
+
+def _driving_world_model(rest: list[str]) -> int:
+    from dizco_agent.driving import train
+    return train.main(rest)
+
+
+def _driving_ppo(rest: list[str]) -> int:
+    from dizco_agent.driving import ppo
+    return ppo.main(rest)
 
 
 def _family(rest: list[str]) -> int:
@@ -72,8 +90,9 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 
 COMMANDS: dict[str, dict[str, Callable[[list[str]], int]]] = {
-    "data": {"human": _human, "dizco": _dizco_data, "dagger": _dagger},
-    "train": {"family": _family, "bc": _bc, "manifest": _manifest, "models": _models},
+    "data": {"human": _human, "dizco": _dizco_data, "dagger": _dagger, "driving": _driving_data},
+    "train": {"family": _family, "bc": _bc, "manifest": _manifest, "models": _models,
+              "driving": _driving_world_model, "driving_ppo": _driving_ppo},
 }
 
 

@@ -41,3 +41,12 @@ def test_data_dagger_forwards_to_the_dagger_module(capsys):
     with pytest.raises(SystemExit):
         cli.main(["data", "dagger", "--layout", "counter_circuit"])   # --out is required
     assert "--out" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv, flag", [(["data", "driving"], "--keep-lane-frac"),
+                                        (["train", "driving"], "--export"),
+                                        (["train", "driving_ppo"], "--n-envs")])
+def test_driving_steps_forward_to_their_modules(argv, flag, capsys):
+    with pytest.raises(SystemExit):
+        cli.main([*argv, "--help"])
+    assert flag in capsys.readouterr().out
