@@ -39,6 +39,7 @@ class SearchRule:
     discount: float = 1.0
     pickup_shaping: bool = False
     value_steps: int | None = None
+    vote_tiebreak: bool = False
 
 
 SEARCH_RULES = {"paper": SearchRule(Aggregate.MAX, False),      # Algorithm 1: the best of I x J
@@ -59,7 +60,9 @@ SEARCH_RULES = {"paper": SearchRule(Aggregate.MAX, False),      # Algorithm 1: t
                 # the first 8 steps grounded, then the learned value V of the 8th real successor
                 "grounded_value": SearchRule(Aggregate.MAX, False, True, value_steps=8),
                 # the same with 4 grounded steps: less of the open-loop drift before V
-                "grounded_value4": SearchRule(Aggregate.MAX, False, True, value_steps=4)}
+                "grounded_value4": SearchRule(Aggregate.MAX, False, True, value_steps=4),
+                # all grounded; ties broken by the candidates' vote on the first action
+                "grounded_vote": SearchRule(Aggregate.MAX, False, True, vote_tiebreak=True)}
 PROPOSER_ALONE = "proposer alone"
 
 
@@ -295,7 +298,7 @@ def run_search_rule(args: argparse.Namespace, models: Models) -> dict:
             cfg = replace(base, aggregate=rule.aggregate, warm_start=rule.warm_start, score_grounded=rule.grounded,
                           grounded_steps=rule.grounded_steps, frame_tiebreak=rule.frame_tiebreak,
                           discount=rule.discount, pickup_shaping=rule.pickup_shaping,
-                          value_steps=rule.value_steps)
+                          value_steps=rule.value_steps, vote_tiebreak=rule.vote_tiebreak)
             jobs += [({"variant": row, "world_model": wm, "rule": name},
                       Variant(cfg, hypotheses=hyps, world_model=wm, engine_partner=p if wm == "engine" else None), p)
                      for p in args.partners]

@@ -42,7 +42,7 @@ PlannerConfig as a dict; not for world_model), and per command:
   ``rules``, ``world_models``, ``variants`` (row labels), ``cells`` (knobs ``variant``,
   ``world_model``: learned | engine | null, ``rule``: paper | mean | mean_warm | grounded |
   grounded_mean | grounded_mean_warm | grounded_8 | grounded_16 | grounded_tiebreak |
-  grounded_discount | grounded_pickups | grounded_value | grounded_value4 | null; the null
+  grounded_discount | grounded_pickups | grounded_value | grounded_value4 | grounded_vote | null; the null
   row is the proposer alone at the same H_plan).
 - ``partner``: ``partners``, ``held_out_partners``, ``training_partners``, ``modes``,
   ``hypotheses`` (the manifest), ``cells`` (knobs ``mode``, ``partner_kind``: held_out | training,

@@ -211,6 +211,12 @@ class PlannerConfig:
     # every step (search-rule ablation, rule grounded_tiebreak): counter circuit 86.2 vs 91.2
     # without, multi-strategy 90.0 vs 90.0; so off.
     frame_tiebreak: bool = False
+    # With score_grounded: between trajectories tied on their real successors' return (and on
+    # their mean over J), prefer the candidate whose first action most candidates share, the
+    # proposer's mode instead of its first sample: the proposer's 5 samples give the data
+    # expert's first action 88.2% (CC) / 87.4% (MS) of the time, their majority vote 90.0 / 89.8
+    # (benchmarks.proposer_agreement). Re-planning every step, the first action is what is played.
+    vote_tiebreak: bool = False
     # Step k of an imagined (or grounded) trajectory counts discount ** k in its return (1: the
     # paper's plain sum). Re-planning every step, only the first steps of a plan are ever played
     # and the grounded trajectories earn nearly all their reward in their first 8 steps (search
@@ -251,6 +257,8 @@ class PlannerConfig:
         except ValueError:
             raise ValueError(f"unknown partner_mode {self.partner_mode!r}; valid: "
                              f"{', '.join(m.value for m in PartnerMode)}") from None
+        if self.frame_tiebreak and self.vote_tiebreak:
+            raise ValueError("frame_tiebreak and vote_tiebreak are two rules for the same ties; pick one")
         try:
             object.__setattr__(self, "aggregate", Aggregate(self.aggregate))
         except ValueError:

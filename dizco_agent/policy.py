@@ -250,7 +250,7 @@ class DizcoPolicy(PolicyBase):
                         aggregate=cfg.aggregate, warm=self._warm_plan(t) if cfg.warm_start else None,
                         score_grounded=cfg.score_grounded, grounded_steps=cfg.grounded_steps,
                         frame_tiebreak=cfg.frame_tiebreak, discount=cfg.discount, value=self.value,
-                        value_steps=cfg.value_steps)
+                        value_steps=cfg.value_steps, vote_tiebreak=cfg.vote_tiebreak)
         self.last_search = result
         self._chosen = (t, result.plan)
         return result.actions

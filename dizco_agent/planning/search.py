@@ -108,19 +108,28 @@ def choose(returns: np.ndarray, aggregate: Aggregate = Aggregate.MAX,
     return i, min(range(returns.shape[1]), key=lambda j: (-returns[i, j], -tiebreak[i, j], j))
 
 
+def first_action_votes(plans: np.ndarray, sims: int) -> np.ndarray:
+    """(I, sims): for each candidate, the number of candidates (itself included) whose first
+    action is the same as its own, repeated over its simulations."""
+    first = np.asarray(plans)[:, 0]
+    votes = (first[:, None] == first[None, :]).sum(axis=1).astype(np.float32)
+    return np.repeat(votes[:, None], sims, axis=1)
+
+
 def search(state: EngineState, ego_seat: int, history: np.ndarray, proposer: Proposer, imaginer: Imaginer,
            reward: PlaneReward, inverse: InverseDynamics, num_candidates: int, sims_per_candidate: int,
            plan_steps: int, reward_to_go: float, partner: PartnerCondition, seed: int = 0,
            aggregate: Aggregate = Aggregate.MAX, warm: np.ndarray | None = None,
            score_grounded: bool = False, grounded_steps: int | None = None,
            frame_tiebreak: bool = False, discount: float = 1.0, value: Value | None = None,
-           value_steps: int | None = None) -> SearchResult:
+           value_steps: int | None = None, vote_tiebreak: bool = False) -> SearchResult:
     """Algorithm 1 from the real ``state`` (one kitchen) with the ego in seat ``ego_seat``;
     ``warm`` (H,): an extra candidate placed first (see the module docstring); ``score_grounded``:
     score each trajectory on its real successors (``InverseDynamics.ground_batch``), not on the
     imagined frames; ``grounded_steps``: only the first k steps (None: all H), the rest of the
     trajectory scored on its imagined frames; ``frame_tiebreak`` (with ``score_grounded``): rank
     trajectories tied on their grounded return by the return of their imagined frames;
+    ``vote_tiebreak``: rank tied trajectories by how many candidates share their first action;
     ``discount``: step k's reward counts ``discount ** k`` (1: Algorithm 1's plain sum);
     ``value`` with ``value_steps = k`` (with ``score_grounded``): ground k steps and add
     ``discount ** k * value(k-th real successor)`` instead of scoring the rest."""
@@ -156,8 +165,10 @@ def search(state: EngineState, ego_seat: int, history: np.ndarray, proposer: Pro
         returns = returns.reshape(i_n, j_n)
     else:
         returns = reward.trajectory_return(s0, flat, discount).reshape(i_n, j_n)
+    if frame_tiebreak and vote_tiebreak:
+        raise ValueError("frame_tiebreak and vote_tiebreak are two rules for the same ties; pick one")
     tiebreak = reward.trajectory_return(s0, flat, discount).reshape(i_n, j_n) \
-        if score_grounded and frame_tiebreak else None
+        if score_grounded and frame_tiebreak else first_action_votes(plans, j_n) if vote_tiebreak else None
     i, j = choose(returns, aggregate, tiebreak)
     # Only the executed prefix is grounded: the rest of the plan is never played.
     grounded = inverse.ground_plan(state, futures[i, j, :plan_steps], ego_seat, plan=plans[i])

@@ -58,6 +58,8 @@ def test_bad_inputs():
     with pytest.raises(ValueError, match="unknown partner_mode 'telepathy'; valid: unconditional, infer, oracle"):
         _tiny_agent(partner_mode="telepathy")
     assert PlannerConfig(partner_mode="infer").partner_mode is PartnerMode.INFER   # CLI / JSON strings coerce
+    with pytest.raises(ValueError, match="frame_tiebreak and vote_tiebreak"):
+        PlannerConfig(frame_tiebreak=True, vote_tiebreak=True)
     with pytest.raises(ValueError, match="unknown DiZCo setting"):
         DizcoPolicy.from_pretrained("counter_circuit", warp_drive=True)
     with pytest.raises(FileNotFoundError, match="no shipped DiZCo models"):

@@ -9,7 +9,7 @@ from dizco_agent.config import Aggregate
 from dizco_agent.planning.inverse_dynamics import InverseDynamics
 from dizco_agent.planning.oracles import EngineImaginer, GoToOnionProposer, RandomProposer
 from dizco_agent.planning.reward import PlaneReward
-from dizco_agent.planning.search import PartnerCondition, choose, search
+from dizco_agent.planning.search import PartnerCondition, choose, first_action_votes, search
 from dizco_envs import overcooked_v0
 from dizco_envs.overcooked import Action, load_layout
 from dizco_envs.overcooked.lossless import encode_lossless
@@ -140,6 +140,32 @@ def test_frame_tiebreak_ranks_grounded_ties_by_their_imagined_frames():
         EngineImaginer(layout, Stay()), [deliver, stay]), PlaneReward(layout), InverseDynamics(layout), **kw,
         frame_tiebreak=True)
     assert real.returns[:, 0].tolist() == [0.0, 20.0] and real.best == (1, 0)
+
+
+def test_vote_tiebreak_plays_the_first_action_most_candidates_share():
+    layout = load_layout("counter_circuit")
+    state = _soup_at_window_state()
+    stay = [Action.STAY] * 8
+    north, east = [Action.NORTH] + [Action.STAY] * 7, [Action.EAST] + [Action.STAY] * 7
+    deliver = [Action.SOUTH, Action.EAST, Action.INTERACT] + [Action.STAY] * 5
+    assert first_action_votes(np.array([stay, north, east, north]), 2).tolist() == [[1, 1], [2, 2], [1, 1], [2, 2]]
+    history = encode_lossless(layout, state, 400)[:, 0]
+    kw = dict(num_candidates=4, sims_per_candidate=2, plan_steps=4, reward_to_go=150.0,
+              partner=PartnerCondition.unconditional(), score_grounded=True)
+    imaginer = EngineImaginer(layout, Stay())
+    args = (state, 0, history, FixedPlans([stay, east, north, north]), imaginer, PlaneReward(layout),
+            InverseDynamics(layout))
+    plain = search(*args, **kw)
+    assert plain.returns.max() == 0 and plain.best == (0, 0)              # all tie: candidate 0
+    voted = search(*args, **kw, vote_tiebreak=True)
+    np.testing.assert_array_equal(voted.returns, plain.returns)
+    assert voted.best == (2, 0) and voted.actions[0] == Action.NORTH      # the first of the two norths
+    # a grounded difference still wins over the vote: the lone delivering plan
+    real = search(state, 0, history, FixedPlans([north, north, deliver, north]), imaginer, PlaneReward(layout),
+                  InverseDynamics(layout), **kw, vote_tiebreak=True)
+    assert real.best[0] == 2 and real.returns[2].max() == 20.0
+    with pytest.raises(ValueError, match="pick one"):
+        search(*args, **kw, vote_tiebreak=True, frame_tiebreak=True)
 
 
 def test_choose_consults_the_tiebreak_only_between_ties():

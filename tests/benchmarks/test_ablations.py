@@ -95,7 +95,7 @@ def test_search_rule(tmp_path, capsys):
                                               "unconditional"], tmp_path, capsys)
     rules = ["paper", "mean", "mean_warm", "grounded", "grounded_mean", "grounded_mean_warm", "grounded_8",
              "grounded_16", "grounded_tiebreak", "grounded_discount", "grounded_pickups", "grounded_value",
-             "grounded_value4"]
+             "grounded_value4", "grounded_vote"]
     assert doc["variants"] == [f"{wm} / {r}" for wm in ("learned", "engine") for r in rules] + ["proposer alone"]
     assert [c["variant"] for c in doc["cells"]] == doc["variants"]
     _check_cells(doc["cells"], 2)
@@ -122,6 +122,8 @@ def test_search_rule_variants_are_what_they_say():
     assert SEARCH_RULES["grounded_8"].grounded and SEARCH_RULES["grounded_8"].grounded_steps == 8
     tiebreak = SEARCH_RULES["grounded_tiebreak"]
     assert tiebreak.grounded and tiebreak.frame_tiebreak and tiebreak.grounded_steps is None
+    vote = SEARCH_RULES["grounded_vote"]
+    assert vote.grounded and vote.vote_tiebreak and not vote.frame_tiebreak
     # bc_train reads featurized observations: the engine encodes the imagined states for it
     from dizco_agent.planning.search import PartnerCondition
     from dizco_envs import overcooked_v0
