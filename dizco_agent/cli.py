@@ -19,54 +19,19 @@ Each subcommand forwards its remaining arguments to the module that owns the ste
 from __future__ import annotations
 
 import argparse
+import importlib
 import runpy
 import sys
 from typing import Callable
 
 
-def _human(rest: list[str]) -> int:
-    from dizco_envs import human_data_cli
-    return human_data_cli.main(rest)
-
-
-def _dizco_data(rest: list[str]) -> int:
-    from dizco_agent import dataset
-    return dataset.main(rest)
-
-
-def _dagger(rest: list[str]) -> int:
-    from dizco_agent import dagger
-    return dagger.main(rest)
-
-
-def _driving_data(rest: list[str]) -> int:
-    from dizco_agent.driving import dataset
-    return dataset.main(rest)
-
-
-def _driving_world_model(rest: list[str]) -> int:
-    from dizco_agent.driving import train
-    return train.main(rest)
-
-
-def _driving_ppo(rest: list[str]) -> int:
-    from dizco_agent.driving import ppo
-    return ppo.main(rest)
-
-
-def _family(rest: list[str]) -> int:
-    from baselines import families
-    return families.main(rest)
-
-
-def _bc(rest: list[str]) -> int:
-    from baselines import bc
-    return bc.main(rest)
-
-
-def _models(rest: list[str]) -> int:
-    from dizco_agent import train_models
-    return train_models.main(rest)
+def _forward(module: str) -> Callable[[list[str]], int]:
+    """A step that hands its arguments to ``module.main``, imported only when the step runs (the
+    floors above the envs load torch and SB3, which ``dizco data human`` does not need)."""
+    def run(rest: list[str]) -> int:
+        return importlib.import_module(module).main(rest)
+    run.__name__ = f"forward_{module.rsplit('.', 1)[-1]}"
+    return run
 
 
 def _manifest(rest: list[str]) -> int:
@@ -90,9 +55,11 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 
 COMMANDS: dict[str, dict[str, Callable[[list[str]], int]]] = {
-    "data": {"human": _human, "dizco": _dizco_data, "dagger": _dagger, "driving": _driving_data},
-    "train": {"family": _family, "bc": _bc, "manifest": _manifest, "models": _models,
-              "driving": _driving_world_model, "driving_ppo": _driving_ppo},
+    "data": {"human": _forward("dizco_envs.human_data_cli"), "dizco": _forward("dizco_agent.dataset"),
+             "dagger": _forward("dizco_agent.dagger"), "driving": _forward("dizco_agent.driving.dataset")},
+    "train": {"family": _forward("baselines.families"), "bc": _forward("baselines.bc"), "manifest": _manifest,
+              "models": _forward("dizco_agent.train_models"), "driving": _forward("dizco_agent.driving.train"),
+              "driving_ppo": _forward("dizco_agent.driving.ppo")},
 }
 
 

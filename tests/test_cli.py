@@ -50,3 +50,10 @@ def test_driving_steps_forward_to_their_modules(argv, flag, capsys):
     with pytest.raises(SystemExit):
         cli.main([*argv, "--help"])
     assert flag in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("command, step", [(c, s) for c, steps in cli.COMMANDS.items() for s in steps])
+def test_every_step_reaches_a_module_with_its_own_help(command, step, capsys):
+    with pytest.raises(SystemExit) as e:
+        cli.main([command, step, "--help"])
+    assert e.value.code == 0 and "usage:" in capsys.readouterr().out
