@@ -216,6 +216,8 @@ class PlannerConfig:
     # proposer's mode instead of its first sample: the proposer's 5 samples give the data
     # expert's first action 88.2% (CC) / 87.4% (MS) of the time, their majority vote 90.0 / 89.8
     # (benchmarks.proposer_agreement). Re-planning every step, the first action is what is played.
+    # With bc_train, n = 16, a plan every step (search-rule ablation, rule grounded_vote): counter
+    # circuit 85.0 vs 91.2 without, multi-strategy 80.0 vs 90.0; so off.
     vote_tiebreak: bool = False
     # Step k of an imagined (or grounded) trajectory counts discount ** k in its return (1: the
     # paper's plain sum). Re-planning every step, only the first steps of a plan are ever played
