@@ -7,7 +7,8 @@ steps in one batch (composed guidance over actions and partner), the plane rewar
 real successors (grounded scoring, the default) and inverse dynamics grounds the best one's
 executed prefix. Configs: ``realtime`` (I=5, J=2) and ``paper`` (I=10, J=5). Uses the shipped
 models when present, else freshly initialised ones of the shipped configuration (latency does not
-depend on the weights; said in the output). Targets on 2 CPU cores: <= 150 ms (one tick at ~6.7 steps/s) and <= 600 ms.
+depend on the weights; said in the output). Targets on 2 CPU cores: <= 150 ms (one tick at ~6.7
+steps/s) and <= 600 ms.
 """
 from __future__ import annotations
 

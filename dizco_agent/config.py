@@ -211,11 +211,11 @@ class PlannerConfig:
     # every step (search-rule ablation, rule grounded_tiebreak): counter circuit 86.2 vs 91.2
     # without, multi-strategy 90.0 vs 90.0; so off.
     frame_tiebreak: bool = False
-    # With score_grounded: between trajectories tied on their real successors' return (and on
-    # their mean over J), prefer the candidate whose first action most candidates share, the
-    # proposer's mode instead of its first sample: the proposer's 5 samples give the data
-    # expert's first action 88.2% (CC) / 87.4% (MS) of the time, their majority vote 90.0 / 89.8
-    # (benchmarks.proposer_agreement). Re-planning every step, the first action is what is played.
+    # Between trajectories tied on their return (grounded by default) and on their mean over J,
+    # prefer the candidate whose first action most candidates share, the proposer's mode instead
+    # of its first sample: the proposer's 5 samples give the data expert's first action 88.2% (CC)
+    # / 87.4% (MS) of the time, their majority vote 90.0 / 89.8 (benchmarks.proposer_agreement).
+    # Re-planning every step, the first action is what is played.
     # With bc_train, n = 16, a plan every step (search-rule ablation, rule grounded_vote): counter
     # circuit 85.0 vs 91.2 without, multi-strategy 80.0 vs 90.0; so off.
     vote_tiebreak: bool = False

@@ -133,6 +133,8 @@ def search(state: EngineState, ego_seat: int, history: np.ndarray, proposer: Pro
     ``discount``: step k's reward counts ``discount ** k`` (1: Algorithm 1's plain sum);
     ``value`` with ``value_steps = k`` (with ``score_grounded``): ground k steps and add
     ``discount ** k * value(k-th real successor)`` instead of scoring the rest."""
+    if frame_tiebreak and vote_tiebreak:   # before any sampling: the search would be wasted
+        raise ValueError("frame_tiebreak and vote_tiebreak are two rules for the same ties; pick one")
     plans = np.asarray(proposer.propose(history, reward_to_go, num_candidates, seed), np.int64)
     if plans.ndim != 2 or plans.shape[0] != num_candidates:
         raise ValueError(f"proposer returned plans of shape {plans.shape}, expected ({num_candidates}, H)")
@@ -165,10 +167,11 @@ def search(state: EngineState, ego_seat: int, history: np.ndarray, proposer: Pro
         returns = returns.reshape(i_n, j_n)
     else:
         returns = reward.trajectory_return(s0, flat, discount).reshape(i_n, j_n)
-    if frame_tiebreak and vote_tiebreak:
-        raise ValueError("frame_tiebreak and vote_tiebreak are two rules for the same ties; pick one")
-    tiebreak = reward.trajectory_return(s0, flat, discount).reshape(i_n, j_n) \
-        if score_grounded and frame_tiebreak else first_action_votes(plans, j_n) if vote_tiebreak else None
+    tiebreak = None
+    if score_grounded and frame_tiebreak:
+        tiebreak = reward.trajectory_return(s0, flat, discount).reshape(i_n, j_n)
+    elif vote_tiebreak:
+        tiebreak = first_action_votes(plans, j_n)
     i, j = choose(returns, aggregate, tiebreak)
     # Only the executed prefix is grounded: the rest of the plan is never played.
     grounded = inverse.ground_plan(state, futures[i, j, :plan_steps], ego_seat, plan=plans[i])
