@@ -15,7 +15,8 @@ partner already carries, taking items left on counters before new ones from disp
 Steering uses ``navigation.approach_table`` (per-layout tables: ``scripted_kitchen``). A partner
 in the way is walked round when that is short; otherwise the player waits a random few steps (a
 steady style: always ``STEADY_WAIT``), then goes round the long way. After a collision it steps
-aside at random, so two players never lock each other in.
+aside at random, so two players never lock each other in. A yielding style with nothing to do
+also steps out of the way of a partner stuck beside it.
 
 A ``ScriptedPolicy`` keeps memory per row (kitchen k is row k until ``reset()``), so each seat
 needs its own instance; ``seed(seed)`` makes its random choices reproducible.
@@ -23,9 +24,6 @@ needs its own instance; ``seed(seed)`` makes its random choices reproducible.
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
-from enum import Enum
-from types import MappingProxyType
 
 import numpy as np
 
@@ -39,6 +37,7 @@ from dizco_envs.overcooked.state import EngineState
 
 from .policy import PolicyBase
 from .scripted_kitchen import MOVES, kitchen_tables
+from .scripted_styles import SCRIPTED_STYLES, ScriptedStyle, Task
 
 PASS_MARGIN = 4           # pass an item when the counter is at least this many steps closer than its use
 PASS_PATIENCE = 15        # steps a passer leaves its passed item to the partner before using it itself
@@ -47,60 +46,10 @@ MAX_WAIT = 3              # otherwise wait up to this many steps (drawn at rando
 STEADY_WAIT = 2           # ...or exactly this many, for a steady style (no random draws)
 DETOUR_COMMIT = 3         # ...then go round the long way, until this many steps after it moved
 PARKED_STEPS = 5          # a partner this long on one cell is parked: use other dispensers and pots
+YIELD_STEPS = 3           # an idle yielding player steps away from a partner this long beside it
 EGO, PARTNER = 0, 1
 STAY, INTERACT = int(Action.STAY), int(Action.INTERACT)
 _INGREDIENT_DELTA = {Obj.ONION: (1, 0), Obj.TOMATO: (0, 1)}
-
-
-class Task(Enum):
-    """What a player with empty hands can set out to do."""
-
-    FETCH_SOUP = "fetch a ready soup left on a counter"
-    FILL = "fetch an ingredient for a pot"
-    PLATE = "fetch a dish for a cooking or ready soup"
-
-
-@dataclass(frozen=True)
-class ScriptedStyle:
-    """The knobs that make a style: what it cooks, what it does first, how it errs."""
-
-    name: str
-    summary: str
-    ingredients: tuple[Obj, ...] = (Obj.ONION, Obj.TOMATO)    # preference order, where pots accept it
-    priorities: tuple[Task, ...] = (Task.FETCH_SOUP, Task.FILL, Task.PLATE)
-    passes_items: bool = False          # drop ingredients and dishes on central counters for the partner
-    random_action_prob: float = 0.0     # chance per step of a uniformly random action
-    idle_start_prob: float = 0.0        # chance per step of starting an idle spell
-    idle_steps: tuple[int, int] = (0, 0)   # length range (inclusive) of an idle spell
-    # Wait exactly STEADY_WAIT steps for a partner in the way instead of a random 1..MAX_WAIT. Why:
-    # a learner imitating a style copies its random choices as noise (the DiZCo proposer's first
-    # action is onion_first's in 81% of windows with the partner within 2 cells, 98% otherwise:
-    # benchmarks.proposer_agreement). Imitating the steady style did not make DiZCo play better
-    # (docs/agent_results.md), so the shipped models learn from the plain ones. The step aside after a collision
-    # stays random: made deterministic too (the first free move), onion_first lost 16.4 +- 6.6
-    # over multi-strategy's training partners, locked with some of them.
-    steady: bool = False
-
-
-SCRIPTED_STYLES: MappingProxyType[str, ScriptedStyle] = MappingProxyType({s.name: s for s in (
-    ScriptedStyle("onion_first", "fills pots with onions, then fetches dishes and serves"),
-    ScriptedStyle("tomato_first", "fills pots with tomatoes where there is a tomato dispenser, else onions",
-                  ingredients=(Obj.TOMATO, Obj.ONION)),
-    ScriptedStyle("dish_runner", "fetches dishes and serves; fills pots only when nothing cooks",
-                  priorities=(Task.FETCH_SOUP, Task.PLATE, Task.FILL)),
-    ScriptedStyle("counter_passer", "hands ingredients and dishes over the central counters, "
-                  "and uses what the partner left there", passes_items=True),
-    ScriptedStyle("onion_first_steady", "onion_first, waiting a fixed time for a partner in its way", steady=True),
-    ScriptedStyle("counter_passer_steady", "counter_passer, waiting a fixed time for a partner in its way",
-                  passes_items=True, steady=True),
-    ScriptedStyle("lazy", "a cook that stands idle about half of the time",
-                  idle_start_prob=0.15, idle_steps=(4, 12)),
-    ScriptedStyle("noisy", "a competent cook that acts at random 30% of the time", random_action_prob=0.3),
-    # Held out of every training population (see registry.HELD_OUT): an evaluation partner that
-    # pauses and slips like the 2019 human players (about half of their recorded actions are STAY).
-    ScriptedStyle("human_like", "held out: a cook that pauses often and sometimes slips",
-                  random_action_prob=0.1, idle_start_prob=0.1, idle_steps=(2, 6)),
-)})
 
 
 class _Memory:
@@ -199,7 +148,9 @@ class ScriptedPolicy(PolicyBase):
         if collided:
             return self._step_aside(s, b)
         plan = self._target(s, b)
-        return STAY if plan is None else self._steer(s, b, *plan)
+        if plan is None:
+            return self._make_way(s, b) if style.yields else STAY
+        return self._steer(s, b, *plan)
 
     def _target(self, s: EngineState, b: int) -> tuple[int, bool] | None:
         """(cell to use, whether that is a pass onto a counter), or None when nothing is worth doing."""
@@ -269,6 +220,20 @@ class ScriptedPolicy(PolicyBase):
             if nxt != cell and dist[nxt] == dist[cell] - 1:
                 return int(a)
         return default
+
+    def _make_way(self, s: EngineState, b: int) -> int:
+        """Idle: STAY, unless the partner has stood beside it YIELD_STEPS: then a free move away from it."""
+        lay = self.layout
+        cell, other = int(s.pos[b, EGO]), int(s.pos[b, PARTNER])
+        if self._memory.partner_still[b] < YIELD_STEPS or other not in lay.move_table[cell, list(MOVES)]:
+            return STAY
+        ox, oy = lay.xy(other)
+        gap = {int(a): abs(lay.xy(n)[0] - ox) + abs(lay.xy(n)[1] - oy)
+               for a in MOVES if (n := int(lay.move_table[cell, a])) not in (cell, other)}
+        if not gap:
+            return STAY
+        far = max(gap.values())
+        return int(self._rng.choice([a for a, g in gap.items() if g == far]))
 
     def _step_aside(self, s: EngineState, b: int) -> int:
         """A random free move, or waiting: breaks collisions and blocked corridors."""

@@ -82,7 +82,9 @@ def test_styles_play_differently(plays):
     layout = "multi_strategy"
     ego = {style: plays[layout, style] for style in SCRIPTED_STYLES}
     hist = {s: np.bincount(a[:, :, 0].ravel(), minlength=NUM_ACTIONS) for s, (a, _, _) in ego.items()}
-    names = list(SCRIPTED_STYLES)
+    # A yielding variant only differs from its base where a partner gets stuck beside it, which
+    # onion_first does not on this layout (its own test sets that up).
+    names = [s for s in SCRIPTED_STYLES if not SCRIPTED_STYLES[s].yields]
     for i, a in enumerate(names):
         for b in names[i + 1:]:
             assert not np.array_equal(hist[a], hist[b]), (a, b)
@@ -183,3 +185,34 @@ def test_steady_styles_wait_a_fixed_time_for_a_blocking_partner(style, monkeypat
         _play("counter_circuit", name, partner="dish_runner", seed=1)
     assert waits[f"{style}_steady"] and set(waits[f"{style}_steady"]) == {scripted.STEADY_WAIT}
     assert len(set(waits[style])) > 1     # the plain style's waits vary
+
+
+def test_yielding_style_steps_out_of_a_stuck_partners_way():
+    """Counter circuit's right corridor: the ego holds a soup on (6, 1), the partner stands on the
+    serving window's only access cell (6, 2) and keeps walking north into the ego. Unless its random
+    step aside happens to free the corridor, the plain counter passer then waits for the window for
+    good (STAY); the yielding one steps aside (west, the only free move) and lets the partner through."""
+    from baselines import scripted
+    style = SCRIPTED_STYLES["counter_passer_yielding"]
+    assert style.yields and not SCRIPTED_STYLES["counter_passer"].yields
+    assert style.passes_items and style.priorities == SCRIPTED_STYLES["counter_passer"].priorities
+    through: dict[str, list[bool]] = {}
+    for name in ("counter_passer", "counter_passer_yielding"):
+        for seed in range(4):
+            vec = OvercookedVectorEnv(1, layout="counter_circuit", horizon=HORIZON, encode_obs=False)
+            vec.reset(seed=seed)
+            lay, s = vec.layout, vec.state
+            s.pos[0] = [lay.cell(6, 1), lay.cell(6, 2)]
+            s.held[0] = [scripted.Obj.SOUP, scripted.Obj.ONION]
+            s.held_ings[0, 0, :] = scripted.Obj.ONION
+            ego = scripted_policy(name, "counter_circuit", seed)
+            moves = []
+            for _ in range(3 * scripted.PARKED_STEPS):
+                obs = encode(lay, vec.state, ObsType.LOSSLESS, HORIZON)[:, 0]
+                moves.append(int(ego.act_batch(obs)[0]))
+                vec.step(np.array([[moves[-1], int(Action.NORTH)]]))
+            through.setdefault(name, []).append(int(vec.state.pos[0, 1]) != lay.cell(6, 2))
+            if not through[name][-1]:
+                assert moves[-scripted.PARKED_STEPS:] == [int(Action.STAY)] * scripted.PARKED_STEPS
+    assert all(through["counter_passer_yielding"])
+    assert not all(through["counter_passer"])
