@@ -95,8 +95,8 @@ def trace(layout: str, player: str, partner: str, episodes: int, min_run: int, s
     xy = OvercookedVectorEnv(1, layout=layout).layout.xy
     out = {"layout": layout, "player": player, "partner": partner, "seed": seed, "steps": steps,
            "min_run": min_run, "episodes": []}
+    ego = agent if agent is not None else _player(player, layout, seed)   # reseeded and reset per episode
     for ep in range(episodes):
-        ego = agent if agent is not None else _player(player, layout, seed + ep)
         game = play_episode(layout, ego, registry.load(partner, layout=layout, agent="player_1", seed=seed + ep + 1),
                             seed + ep, steps)
         cells, acts = game["cells"], game["actions"]
