@@ -10,8 +10,6 @@ of 4 steps over H. A diagnostic, not a score: the held-out partners are refused,
 """
 from __future__ import annotations
 
-import argparse
-from pathlib import Path
 from typing import Sequence
 
 import numpy as np
@@ -23,6 +21,8 @@ from baselines.registry import HELD_OUT
 from dizco_agent import DizcoPolicy
 from dizco_agent.planning.reward import PlaneReward, discounted_sum
 from dizco_envs.atomic_file import atomic_write_json
+
+from .diagnostic_args import diagnostic_parser
 
 
 class RecordingReward:
@@ -85,14 +85,8 @@ def trace(layout: str, partner: str, frames: bool, seed: int, steps: int, agent:
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--layout", default="counter_circuit")
-    p.add_argument("--partner", default="bc_train", help="a training partner (held-out ones are refused)")
+    p = diagnostic_parser(__doc__, seed=7000)
     p.add_argument("--frames", action="store_true", help="score on the imagined frames (Algorithm 1)")
-    p.add_argument("--seed", type=int, default=7000)
-    p.add_argument("--steps", type=int, default=400)
-    p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--json", type=Path)
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     try:

@@ -15,8 +15,6 @@ refused, as in tuning.
 """
 from __future__ import annotations
 
-import argparse
-from pathlib import Path
 from typing import Sequence
 
 import numpy as np
@@ -29,6 +27,8 @@ from dizco_envs.atomic_file import atomic_write_json
 from dizco_envs.overcooked.constants import Action
 from dizco_envs.overcooked.observations import encode
 from dizco_envs.overcooked.vector import OvercookedVectorEnv
+
+from .diagnostic_args import diagnostic_parser
 
 ACTION_LETTERS = "NSEW.I"      # Action order: north, south, east, west, stay, interact
 assert len(ACTION_LETTERS) == len(Action)
@@ -115,16 +115,10 @@ def trace(layout: str, player: str, partner: str, episodes: int, min_run: int, s
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--layout", default="counter_circuit")
+    p = diagnostic_parser(__doc__, seed=0)
     p.add_argument("--player", default="dizco", help="dizco, proposer, or a registry name")
-    p.add_argument("--partner", default="bc_train", help="a training partner (held-out ones are refused)")
     p.add_argument("--episodes", type=int, default=4)
     p.add_argument("--min-run", type=int, default=12, help="shortest still run listed, in steps")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--steps", type=int, default=400)
-    p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--json", type=Path)
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     try:
