@@ -7,6 +7,7 @@ memory between ``reset()`` calls.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Iterator
 
 import numpy as np
 
@@ -42,16 +43,17 @@ def _seed(policy: Policy, seed: int) -> None:
         policy.seed(seed)
 
 
-def play_pair(layout: str, player_0: Policy, player_1: Policy, episodes: int = 20, seed: int = 0,
-              horizon: int = DEFAULT_HORIZON) -> PairResult:
-    """``episodes`` episodes of ``player_0`` (seat 0) with ``player_1`` (seat 1), run in parallel."""
+def play_steps(layout: str, player_0: Policy, player_1: Policy, episodes: int = 20, seed: int = 0,
+               horizon: int = DEFAULT_HORIZON) -> Iterator[tuple[OvercookedVectorEnv, np.ndarray, np.ndarray]]:
+    """Step ``episodes`` kitchens of ``player_0`` (seat 0) with ``player_1`` (seat 1) from the start
+    state for ``horizon`` steps; after each step yield (the env, the joint actions (B, 2), the team
+    rewards (B,)), for callers that watch the game as well as score it."""
     vec = OvercookedVectorEnv(episodes, layout=layout, horizon=horizon, encode_obs=False)
     vec.reset(seed=seed)
     _seed(player_0, seed)
     _seed(player_1, seed + 1)
     player_0.reset()
     player_1.reset()
-    totals = np.zeros(episodes)
     for _ in range(horizon):
         views: dict = {}
         actions = np.empty((episodes, 2), np.int64)
@@ -60,6 +62,14 @@ def play_pair(layout: str, player_0: Policy, player_1: Policy, episodes: int = 2
                 views[policy.obs_type] = encode(vec.layout, vec.state, policy.obs_type, horizon)
             actions[:, seat] = policy.act_batch(views[policy.obs_type][:, seat])
         _, rewards, _, _, _ = vec.step(actions)
+        yield vec, actions, rewards
+
+
+def play_pair(layout: str, player_0: Policy, player_1: Policy, episodes: int = 20, seed: int = 0,
+              horizon: int = DEFAULT_HORIZON) -> PairResult:
+    """``episodes`` episodes of ``player_0`` (seat 0) with ``player_1`` (seat 1), run in parallel."""
+    totals = np.zeros(episodes)
+    for _, _, rewards in play_steps(layout, player_0, player_1, episodes, seed, horizon):
         totals += rewards
     return PairResult(layout, player_0.name, player_1.name, tuple(float(x) for x in totals))
 

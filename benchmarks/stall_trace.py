@@ -21,12 +21,13 @@ import numpy as np
 import torch
 
 from baselines import registry
+from baselines.evaluate import play_steps
 from baselines.policy import Policy
 from baselines.registry import HELD_OUT
 from dizco_envs.atomic_file import atomic_write_json
 from dizco_envs.overcooked.constants import Action
-from dizco_envs.overcooked.observations import encode
-from dizco_envs.overcooked.vector import OvercookedVectorEnv
+from dizco_envs.overcooked.layouts import load_layout
+from dizco_envs.overcooked.state import EngineState
 
 from .diagnostic_args import diagnostic_parser
 
@@ -64,21 +65,8 @@ def _player(name: str, layout: str, seed: int) -> Policy:
 
 def play_episode(layout: str, player: Policy, partner: Policy, seed: int, steps: int) -> dict:
     """One episode, ``player`` in seat 0: its return, both players' cells (T + 1, 2) and actions (T, 2)."""
-    vec = OvercookedVectorEnv(1, layout=layout, horizon=steps, encode_obs=False)
-    vec.reset(seed=seed)
-    for p, s in ((player, seed), (partner, seed + 1)):
-        if hasattr(p, "seed"):
-            p.seed(s)
-        p.reset()
-    cells, actions, total = [vec.state.pos[0].copy()], [], 0.0
-    for _ in range(steps):
-        views: dict = {}
-        joint = np.empty((1, 2), np.int64)
-        for seat, p in enumerate((player, partner)):
-            if p.obs_type not in views:
-                views[p.obs_type] = encode(vec.layout, vec.state, p.obs_type, steps)
-            joint[:, seat] = p.act_batch(views[p.obs_type][:, seat])
-        _, rewards, _, _, _ = vec.step(joint)
+    cells, actions, total = [EngineState.initial(load_layout(layout)).pos[0]], [], 0.0
+    for vec, joint, rewards in play_steps(layout, player, partner, 1, seed, steps):
         total += float(rewards[0])
         cells.append(vec.state.pos[0].copy())
         actions.append(joint[0].copy())
@@ -92,7 +80,7 @@ def trace(layout: str, player: str, partner: str, episodes: int, min_run: int, s
         raise ValueError(f"{partner!r} is held out; trace with a training partner")
     if min_run < 1:
         raise ValueError(f"min_run must be >= 1, got {min_run}")
-    xy = OvercookedVectorEnv(1, layout=layout).layout.xy
+    xy = load_layout(layout).xy
     out = {"layout": layout, "player": player, "partner": partner, "seed": seed, "steps": steps,
            "min_run": min_run, "episodes": []}
     ego = agent if agent is not None else _player(player, layout, seed)   # reseeded and reset per episode
