@@ -10,7 +10,9 @@ access ramp (merge-v0's scene plus N - 2 highway cars). Methods:
   vehicle (eq. 5), with the inverse planner (``dizco_agent.driving.planner``);
 - ``dizco_nearest``: the same model conditioned on the nearest vehicle only (not composed);
   with ``--safety-ttc T`` the world-model planners play only actions that keep a constant-velocity
-  time-to-collision of T seconds where one does (our addition; off by default);
+  time-to-collision of T seconds where one does (our addition; off by default), and with
+  ``--safety-brake-gap G`` as well the cars ahead are checked for braking room instead
+  (``dizco_agent.driving.safety``; not better, see docs/driving_results.md);
 - ``dizco_product`` (opt-in, not in the default methods): the same model composed over every
   other vehicle as a product of per-vehicle action distributions (eq. 4; planner mode "product",
   which lets one vehicle veto an action);
@@ -80,6 +82,7 @@ def make_driver(method: str, args: argparse.Namespace):
     from dizco_agent.driving.train import load_world_model
     model, _ = load_world_model(args.world_model)
     cfg = DrivingPlannerConfig(mode=method.split("_", 1)[1], samples=_samples(method, args), safety_ttc=args.safety_ttc,
+                               safety_brake_gap=args.safety_brake_gap, safety_lead_decel=args.safety_lead_decel,
                                product_prior=args.product_prior,
                                sampler=SamplerConfig(steps=args.sampler_steps), seed=args.seed)
     return WorldModelPlanner(model, cfg)
@@ -107,9 +110,12 @@ def driver_setup(method: str, args: argparse.Namespace) -> dict[str, Any]:
         "ppo": lambda: {"ppo": _digest(args.ppo)},
     }
     def world_model() -> dict:
-        return {"world_model": _digest(Path(args.world_model).with_suffix(".safetensors")),
-                "samples": _samples(method, args), "sampler_steps": args.sampler_steps,
-                "safety_ttc": args.safety_ttc}
+        out = {"world_model": _digest(Path(args.world_model).with_suffix(".safetensors")),
+               "samples": _samples(method, args), "sampler_steps": args.sampler_steps,
+               "safety_ttc": args.safety_ttc}
+        if args.safety_brake_gap > 0:                         # rows made before the knob keep matching
+            out.update(safety_brake_gap=args.safety_brake_gap, safety_lead_decel=args.safety_lead_decel)
+        return out
     setup = {**common, **per_method.get(method, world_model)()}
     if method == "dizco_product":
         setup["product_prior"] = args.product_prior
@@ -193,6 +199,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--safety-ttc", type=float, default=0.0,
                    help="world-model planners: the inverse planner's time-to-collision filter in seconds "
                         "(0: off, the paper's planner; see dizco_agent.driving.planner)")
+    p.add_argument("--safety-brake-gap", type=float, default=0.0, metavar="M",
+                   help="with --safety-ttc: check the cars ahead for braking room instead, keeping a bumper gap "
+                        "of M metres while braking (0: off; dizco_agent.driving.safety)")
+    p.add_argument("--safety-lead-decel", action="store_true",
+                   help="with --safety-brake-gap: extrapolate the cars ahead with their observed deceleration")
     p.add_argument("--product-samples", type=int, default=16,
                    help="dizco_product: trajectories per vehicle condition (their votes estimate p(a | c_k))")
     p.add_argument("--product-prior", type=float, default=1.0,

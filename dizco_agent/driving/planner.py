@@ -17,10 +17,11 @@ Each decision (paper section 4.1):
    only over the actions whose 1 s outcome keeps a time-to-collision of at least ``safety_ttc``
    seconds to every other vehicle in the ego's lane at that moment, the others extrapolated at
    constant velocity, and whose whole 1 s path (frame by frame) never comes beside another car
-   within a margin (``safe_actions``); when none does, over those with the largest time (then
-   the largest gap). A car on the access ramp counts as in the right lane, which the ramp ends
-   in. A one-step check against a myopic model of the others: it catches closing on a slower
-   car and cutting across one, not every conflict of two lane changes. With merge-v0's speed
+   within a margin (``safety.safe_actions``); when none does, over those with the largest time
+   (then the largest gap). A car on the access ramp counts as in the right lane, which the ramp
+   ends in. A one-step check against a myopic model of the others: it catches closing on a slower
+   car and cutting across one, not every conflict of two lane changes. ``safety_brake_gap > 0``
+   checks the cars ahead for braking room instead (``safety.py``; measured, not better). With merge-v0's speed
    grid the slowest target speed is 20 m/s, so the ego cannot brake below it: the env's
    ``target_speeds`` (``benchmarks.driving --target-speeds``) widens the grid. The values used in
    results were picked on driving seeds 20000.. (``benchmarks.driving`` evaluates on 10000..).
@@ -52,16 +53,10 @@ from dizco_agent.config import SamplerConfig
 from dizco_envs.highway.scenario import PERCEPTION_DISTANCE, simulate_alone
 from dizco_envs.highway_merge_v0 import HighwayMergeParallelEnv, agent_index
 
+from .safety import DECISION_S, braking_paths, safe_actions
 from .world_model import DrivingWorldModel
 
 MODES = ("composed", "nearest", "product")
-DECISION_S = 1.0                   # one meta-action lasts 1 s (policy frequency 1 Hz)
-LANE_HALF_WIDTH = 2.0              # m: StraightLane.DEFAULT_WIDTH / 2; closer in y = the same lane
-VEHICLE_LENGTH = 5.0               # m: Vehicle.LENGTH, bumper-to-bumper gap = centre distance - length
-VEHICLE_WIDTH = 2.0                # m: Vehicle.WIDTH; closer than this laterally = side by side
-RAMP_Y = 6.0                       # m: y beyond the right lane (centre 4) = on the access ramp, which
-RIGHT_LANE_Y = 4.0                 #    ends in the right lane: a car there is about to be in it
-SWEEP_MARGIN = (1.0, 0.5)          # m (along, across): slack of the swept check for the others' own moves
 
 
 @dataclass(frozen=True)
@@ -72,6 +67,8 @@ class DrivingPlannerConfig:
     max_distance: float = PERCEPTION_DISTANCE   # vehicles farther away (m) are not conditioned on
     match_scale: tuple[float, float, float, float] = (1.0, 0.5, 1.0, 0.5)   # x, y (m), vx, vy (m/s)
     safety_ttc: float = 0.0            # s; 0 = the paper's inverse planner, no safety filter
+    safety_brake_gap: float = 0.0      # m; > 0: cars ahead are checked for braking room instead (safety.py)
+    safety_lead_decel: bool = False    # the braking rule extrapolates the others' observed deceleration
     product_alpha: float = 0.5         # mode "product": pseudo-count per action of each vote distribution
     product_prior: float = 1.0         # mode "product": exponent of eq. 4's 1 / p(a)^(K - 1) (0: plain product)
     sampler: SamplerConfig = field(default_factory=SamplerConfig)
@@ -84,6 +81,11 @@ class DrivingPlannerConfig:
             raise ValueError(f"samples must be >= 1, got {self.samples}")
         if self.safety_ttc < 0:
             raise ValueError(f"safety_ttc must be >= 0 seconds, got {self.safety_ttc}")
+        if self.safety_brake_gap < 0:
+            raise ValueError(f"safety_brake_gap must be >= 0 metres, got {self.safety_brake_gap}")
+        if self.safety_brake_gap > 0 and self.safety_ttc <= 0:
+            raise ValueError("safety_brake_gap needs safety_ttc > 0 (the time-to-collision rule still checks "
+                             f"the cars behind), got safety_ttc={self.safety_ttc}")
         if self.product_alpha <= 0:
             raise ValueError(f"product_alpha must be > 0 (a zero count would make log p = -inf), "
                              f"got {self.product_alpha}")
@@ -100,78 +102,6 @@ def select_conditions(state: np.ndarray, ego: int, mode: str, max_distance: floa
     if mode == "nearest":
         order = order[:1]
     return state[order].reshape(len(order), state.shape[1])
-
-
-def time_to_collision(ego: np.ndarray, others: np.ndarray, same_lane: np.ndarray) -> tuple[float, float]:
-    """(time to collision s, smallest bumper gap m) of the ego (7 raw features) with the vehicles of
-    ``others`` (K, 7) marked ``same_lane`` (K,), ahead or behind, at their current velocities.
-    The time is inf when none closes and 0 when one already overlaps (the gap is then <= 0, the
-    deeper the overlap the smaller: a tie-break between actions that are all unsafe)."""
-    ttc, min_gap = np.inf, np.inf
-    for o, lane in zip(others, same_lane):
-        if o[0] < 0.5 or not lane:
-            continue
-        dx = o[1] - ego[1]
-        gap = abs(dx) - VEHICLE_LENGTH
-        min_gap = min(min_gap, gap)
-        closing = (ego[3] - o[3]) if dx > 0 else (o[3] - ego[3])
-        if gap <= 0:
-            ttc = 0.0
-        elif closing > 1e-6:
-            ttc = min(ttc, gap / closing)
-    return ttc, min_gap
-
-
-def swept_overlap(path: np.ndarray, others: np.ndarray, margin: tuple[float, float] = SWEEP_MARGIN) -> float:
-    """The smallest bumper gap (m, negative = overlap) along the ego's 1 s ``path`` (F, 7), one row
-    per simulation frame, to every vehicle of ``others`` (K, 7) extrapolated at constant velocity,
-    counting only the frames where the two are side by side laterally (closer than a car width
-    plus ``margin[1]``); inf when they never are. Catches a lane change cut across a car in the
-    target lane, which a check of the end point alone misses (the ego is past it by then)."""
-    now = np.asarray(others, np.float64).reshape(-1, 7)
-    now = now[now[:, 0] > 0.5]
-    if not len(now) or path.ndim != 2:
-        return np.inf
-    tau = (np.arange(1, len(path) + 1) / len(path) * DECISION_S)[:, None]       # (F, 1)
-    ox = now[None, :, 1] + now[None, :, 3] * tau                                # (F, K)
-    oy = now[None, :, 2] + now[None, :, 4] * tau
-    beside = np.abs(oy - path[:, None, 2]) < VEHICLE_WIDTH + margin[1]
-    gap = np.abs(ox - path[:, None, 1]) - VEHICLE_LENGTH - margin[0]
-    return float(gap[beside].min()) if beside.any() else np.inf
-
-
-def safe_actions(outcomes: dict[int, np.ndarray], others: np.ndarray, min_ttc: float) -> list[int]:
-    """The actions whose 1 s outcome keeps a time-to-collision >= ``min_ttc`` with ``others`` (K, 7)
-    extrapolated 1 s at constant velocity; if none does, the ones with the largest (then the
-    largest bumper gap).
-
-    ``outcomes[a]`` is the ego's features after the action (7,), or its whole 1 s path (F, 7) one
-    row per frame: then an action whose path comes within a margin of another car on the way
-    (``swept_overlap``) counts as a collision now. Another vehicle changing lanes is taken to
-    occupy both lanes, its lateral position now and 1 s later: highway-env's drivers abort a lane
-    change when it conflicts, so the lane a car is leaving is not yet free. A car on the access
-    ramp is taken to be in the right lane as well, where the ramp ends (it must merge; seen only
-    as a car beside, it was closed on at 10 m/s until it cut in). The ego is where its outcome
-    puts it."""
-    now = np.asarray(others, np.float64).reshape(-1, 7)
-    later = now.copy()
-    later[:, 1:3] += later[:, 3:5] * DECISION_S
-    merging = np.where(now[:, 2] > RAMP_Y, RIGHT_LANE_Y, now[:, 2])
-    lanes = np.stack([now[:, 2], later[:, 2], merging])
-    ttc = {}
-    for a, path in outcomes.items():
-        path = np.asarray(path, np.float64)
-        out = path[-1] if path.ndim == 2 else path
-        same_lane = (np.abs(out[2] - lanes) < LANE_HALF_WIDTH).any(axis=0)
-        ttc[a] = time_to_collision(out, later, same_lane)
-        swept = swept_overlap(path, now)
-        if swept <= 0:
-            ttc[a] = (0.0, min(ttc[a][1], swept))
-    ok = [a for a, (t, _) in ttc.items() if t >= min_ttc]
-    if ok:
-        return sorted(ok)
-    top = max(ttc.values())
-    return sorted(a for a, t in ttc.items() if t == top)
 
 
 def closest_actions(outcomes: dict[int, np.ndarray], targets: np.ndarray, match_scale=(1.0, 0.5, 1.0, 0.5)
@@ -204,21 +134,26 @@ def action_paths(vehicle, actions: list[int]) -> dict[int, np.ndarray]:
     return {a: simulate_alone(vehicle, [a], every_frame=True)[0] for a in sorted(actions)}
 
 
-def allowed_actions(paths: dict[int, np.ndarray], others: np.ndarray | None, safety_ttc: float) -> list[int]:
+def allowed_actions(paths: dict[int, np.ndarray], others: np.ndarray | None, safety_ttc: float,
+                    vehicle=None, brake_gap: float = 0.0, decel: np.ndarray | None = None) -> list[int]:
     """The actions of ``paths`` the planner may play: all of them, or with ``safety_ttc > 0`` and
-    other vehicles ``others`` (K, 7) present, the ``safe_actions``."""
+    other vehicles ``others`` (K, 7) present, the ``safe_actions``; with ``brake_gap > 0`` the cars
+    ahead are checked for braking room (the braking paths of ``vehicle``; ``decel`` (K,) the
+    others' observed deceleration or None)."""
     if safety_ttc > 0 and others is not None and len(others):
-        return safe_actions(paths, others, safety_ttc)
+        braking = braking_paths(vehicle, list(paths)) if brake_gap > 0 else None
+        return safe_actions(paths, others, safety_ttc, brake_gap, braking, decel)
     return sorted(paths)
 
 
 def inverse_plan(vehicle, target: np.ndarray, actions: list[int], match_scale=(1.0, 0.5, 1.0, 0.5),
-                 others: np.ndarray | None = None, safety_ttc: float = 0.0) -> int:
+                 others: np.ndarray | None = None, safety_ttc: float = 0.0, brake_gap: float = 0.0,
+                 decel: np.ndarray | None = None) -> int:
     """The meta-action among ``actions`` whose 1 s outcome is closest to ``target`` (7 raw features);
     with ``safety_ttc > 0`` only among ``safe_actions`` with respect to ``others`` (K, 7)."""
     scale = np.asarray(match_scale, np.float64)
     paths = action_paths(vehicle, actions)
-    actions = allowed_actions(paths, others, safety_ttc)
+    actions = allowed_actions(paths, others, safety_ttc, vehicle, brake_gap, decel)
     best, best_d = actions[0], np.inf
     for a in sorted(actions):
         outcome = paths[a][-1]
@@ -237,10 +172,22 @@ class WorldModelPlanner:
         self.name = f"dizco_{cfg.mode}"
         self.generator = torch.Generator(device=model.device)
         self.last_prediction: np.ndarray | None = None     # (samples, H, 7) of the last decision
+        self.previous_state: np.ndarray | None = None      # (N, 7) scene of the last decision
         self.reset()
 
     def reset(self) -> None:
         self.generator.manual_seed(self.cfg.seed)
+        self.previous_state = None
+
+    def decelerations(self, state: np.ndarray, ego: int) -> np.ndarray | None:
+        """(N - 1,) the other vehicles' deceleration (m/s^2, <= 0) since the last decision, for the
+        braking rule (``safety_lead_decel``); None when it is off or there is no last decision."""
+        previous, self.previous_state = self.previous_state, np.array(state, np.float64)
+        if not self.cfg.safety_lead_decel or previous is None or previous.shape != state.shape:
+            return None
+        both = (previous[:, 0] > 0.5) & (state[:, 0] > 0.5)
+        decel = np.where(both, np.minimum(state[:, 3] - previous[:, 3], 0.0) / DECISION_S, 0.0)
+        return np.delete(decel, ego)
 
     def predict(self, state: np.ndarray, ego: int) -> np.ndarray:
         """(samples, H, 7) raw future trajectories of vehicle ``ego`` given the scene ``state`` (N, 7)."""
@@ -253,16 +200,19 @@ class WorldModelPlanner:
     def act(self, env: HighwayMergeParallelEnv, agent: str) -> int:
         i = agent_index(agent)
         state = env.state()
+        decel = self.decelerations(state, i)
         if self.cfg.mode == "product":
-            return self._act_product(env, i, np.asarray(state, np.float32))
+            return self._act_product(env, i, np.asarray(state, np.float32), decel)
         traj = self.predict(state, i)
         self.last_prediction = traj
         others = np.delete(state, i, axis=0)
         target = traj[:, 0].mean(axis=0)
         return inverse_plan(env.scenario.fleet[i], target, env.scenario.available_actions(i), self.cfg.match_scale,
-                            others=others, safety_ttc=self.cfg.safety_ttc)
+                            others=others, safety_ttc=self.cfg.safety_ttc, brake_gap=self.cfg.safety_brake_gap,
+                            decel=decel)
 
-    def _act_product(self, env: HighwayMergeParallelEnv, i: int, state: np.ndarray) -> int:
+    def _act_product(self, env: HighwayMergeParallelEnv, i: int, state: np.ndarray,
+                     decel: np.ndarray | None = None) -> int:
         """Mode "product" (module docstring): per-vehicle votes over the actions, multiplied."""
         cfg = self.cfg
         others = select_conditions(state, i, "composed", cfg.max_distance)             # (K, 7)
@@ -275,7 +225,8 @@ class WorldModelPlanner:
             cond = uncond[None]
         self.last_prediction = cond.reshape(-1, *cond.shape[2:])
         paths = action_paths(env.scenario.fleet[i], env.scenario.available_actions(i))
-        actions = allowed_actions(paths, np.delete(state, i, axis=0), cfg.safety_ttc)
+        actions = allowed_actions(paths, np.delete(state, i, axis=0), cfg.safety_ttc, env.scenario.fleet[i],
+                                  cfg.safety_brake_gap, decel)
         outcomes = {a: paths[a][-1] for a in actions}
         p_cond = np.stack([vote_distribution(closest_actions(outcomes, c[:, 0], cfg.match_scale), actions,
                                              cfg.product_alpha) for c in cond])

@@ -11,8 +11,9 @@ from baselines.tree_search import OptimisticPlanner, TreeSearchConfig, TreeSearc
 from dizco_agent.config import SamplerConfig
 from dizco_agent.driving import dataset as ds
 from dizco_agent.driving.planner import (DrivingPlannerConfig, WorldModelPlanner, closest_actions, inverse_plan,
-                                         product_choice, safe_actions, select_conditions, swept_overlap,
-                                         time_to_collision, vote_distribution)
+                                         product_choice, select_conditions, vote_distribution)
+from dizco_agent.driving.safety import (braking_gap, braking_paths, extrapolate_x, safe_actions, swept_overlap,
+                                        time_to_collision)
 from dizco_agent.driving.train import KIND, export_world_model, load_world_model
 from dizco_agent.driving.world_model import DrivingWorldModel, DrivingWorldModelConfig
 from dizco_agent.models.diffusion import guided
@@ -328,10 +329,13 @@ def test_safety_filter_overrides_the_target_only_when_unsafe():
         DrivingPlannerConfig(safety_ttc=-1.0)
 
 
-@pytest.mark.parametrize("mode", ["composed", "nearest"])
-def test_one_planning_step(mode):
+@pytest.mark.parametrize("mode, safety", [("composed", {}), ("nearest", {}),
+                                          ("composed", dict(safety_ttc=4.0, safety_brake_gap=5.0,
+                                                            safety_lead_decel=True))])
+def test_one_planning_step(mode, safety):
     model, _ = _fitted_model()
-    planner = WorldModelPlanner(model, DrivingPlannerConfig(mode=mode, samples=2, sampler=SamplerConfig(steps=2)))
+    planner = WorldModelPlanner(model, DrivingPlannerConfig(mode=mode, samples=2, sampler=SamplerConfig(steps=2),
+                                                            **safety))
     env = highway_merge_v0.parallel_env(n_vehicles=4, idm_vehicles="others")
     env.reset(seed=0)
     a = planner.act(env, "vehicle_0")
@@ -394,3 +398,72 @@ def test_train_export_load_roundtrip(tmp_path):
         load_world_model(stem)
     with pytest.raises(CheckpointError, match="missing"):
         load_world_model(tmp_path / "nothing")
+
+
+def test_extrapolation_at_constant_velocity_and_braking_to_a_stop():
+    cars = np.stack([_car(100, 0, 20), _car(50, 4, 10)])
+    x = extrapolate_x(cars, np.array([1.0, 4.0]))
+    np.testing.assert_allclose(x, [[120, 60], [180, 90]])
+    x = extrapolate_x(cars, np.array([1.0, 4.0]), decel=np.array([-5.0, 0.0]))
+    np.testing.assert_allclose(x[:, 0], [117.5, 140.0])            # stopped after 4 s, 40 m on
+    np.testing.assert_allclose(x[:, 1], [60, 90])
+
+
+def _ego_paths():
+    """vehicle_0 of a two-car scene (right lane, 30 m/s), its 1 s paths and braking paths."""
+    env = highway_merge_v0.parallel_env(n_vehicles=2, ramp_vehicle=False, idm_vehicles="others",
+                                        target_speeds=(10, 15, 20, 25, 30))
+    env.reset(seed=0)
+    v = env.scenario.fleet[0]
+    actions = env.scenario.available_actions(0)
+    paths = {a: simulate_alone(v, [a], every_frame=True)[0] for a in actions}
+    return env.state()[0], paths, braking_paths(v, actions)
+
+
+def test_braking_rule_lets_the_ego_close_on_a_car_it_can_still_brake_behind():
+    ego, paths, braking = _ego_paths()
+    assert all(b.shape == (60, 7) for b in braking.values())
+    for a in paths:                                     # the braking path starts with the action's path
+        np.testing.assert_allclose(braking[a][:15], paths[a])
+    # 45 m ahead (40 m bumper gap), 10 m/s slower: in 1 s the gap is 30 m at 10 m/s closing (3 s to
+    # collision): the 4 s rule forbids keeping the speed, but braking from there stops well short.
+    lead = _car(ego[1] + 45.0, ego[2], ego[3] - 10.0)
+    assert 1 not in safe_actions(paths, lead[None], 4.0)
+    kept = safe_actions(paths, lead[None], 4.0, brake_gap=5.0, braking=braking)
+    assert 1 in kept and 4 in kept
+    assert braking_gap(braking[1], lead[None], np.full((3, 1), ego[2])) > 5.0
+    # a stopped car 25 m ahead: braking in the lane cannot keep 5 m of room; what is allowed is the
+    # swerve to the left lane if its room suffices, else the action with the most room
+    wall = _car(ego[1] + 25.0, ego[2], 0.0)
+    room = {a: braking_gap(braking[a], wall[None], np.full((3, 1), ego[2])) for a in braking}
+    assert max(room[a] for a in room if a != 0) < 5.0
+    allowed = safe_actions(paths, wall[None], 4.0, brake_gap=5.0, braking=braking)
+    expected = [0] if room[0] >= 5.0 else [max(room, key=room.get)]
+    assert allowed == expected and 1 not in allowed
+    # the same lead braking hard (6 m/s^2) leaves no room to keep the speed
+    assert 1 not in safe_actions(paths, lead[None], 4.0, brake_gap=5.0, braking=braking, decel=np.array([-6.0]))
+    with pytest.raises(ValueError, match="braking paths"):
+        safe_actions(paths, lead[None], 4.0, brake_gap=5.0)
+
+
+def test_braking_rule_leaves_the_cars_behind_to_the_time_to_collision_rule():
+    ego, paths, braking = _ego_paths()
+    # 20 m behind in the ego's lane, 10 m/s faster: the braking rule ignores it, the 4 s rule does not
+    chaser = _car(ego[1] - 20.0, ego[2], ego[3] + 10.0)
+    assert braking_gap(braking[1], chaser[None], np.full((3, 1), ego[2])) == np.inf
+    assert 4 not in safe_actions(paths, chaser[None], 4.0, brake_gap=5.0, braking=braking)
+
+
+def test_planner_config_validates_the_braking_rule_and_reads_decelerations():
+    with pytest.raises(ValueError, match="safety_brake_gap must be"):
+        DrivingPlannerConfig(safety_ttc=4.0, safety_brake_gap=-1.0)
+    with pytest.raises(ValueError, match="needs safety_ttc"):
+        DrivingPlannerConfig(safety_brake_gap=5.0)
+    planner = WorldModelPlanner(DrivingWorldModel(TINY), DrivingPlannerConfig(safety_ttc=4.0, safety_brake_gap=5.0,
+                                                            safety_lead_decel=True))
+    scene = np.stack([_car(100, 4, 30), _car(140, 4, 25), np.zeros(7)])
+    assert planner.decelerations(scene, 0) is None                 # no last decision yet
+    later = np.stack([_car(130, 4, 30), _car(162, 4, 19), np.zeros(7)])
+    np.testing.assert_allclose(planner.decelerations(later, 0), [-6.0, 0.0])
+    planner.reset()
+    assert planner.decelerations(later, 0) is None

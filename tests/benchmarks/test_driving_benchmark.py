@@ -57,6 +57,13 @@ def test_all_methods_json_png_and_resume(tmp_path, models, monkeypatch):
     after = json.loads(out.read_text())["rows"]
     assert [r for r in after if r["method"] != "dizco_product"] == rows
     assert {r["setup"]["samples"] for r in after if r["method"] == "dizco_product"} == {2}
+    # The braking rule is part of a world-model row's setup: switching it on replays those rows only.
+    played.clear()
+    assert driving.main(args + ["--lane-change-cost", "0.5", "--methods", "dizco_composed", "--safety-ttc", "4",
+                                "--safety-brake-gap", "5", "--safety-lead-decel"]) == 0
+    assert sorted(set(played)) == [("dizco_composed", 2), ("dizco_composed", 3)]
+    braked = [r for r in json.loads(out.read_text())["rows"] if r["method"] == "dizco_composed"]
+    assert {(r["setup"]["safety_brake_gap"], r["setup"]["safety_lead_decel"]) for r in braked} == {(5.0, True)}
 
 
 def test_idm_row_is_highway_env_driving():
@@ -66,7 +73,9 @@ def test_idm_row_is_highway_env_driving():
 
 
 @pytest.mark.parametrize("argv, message", [(["--n-vehicles", "11"], "n_vehicles"),
-                                           (["--methods", "ppo", "--ppo", "missing.zip"], "no PPO model")])
+                                           (["--methods", "ppo", "--ppo", "missing.zip"], "no PPO model"),
+                                           (["--methods", "dizco_composed", "--safety-brake-gap", "5"],
+                                            "needs safety_ttc")])
 def test_bad_arguments(argv, message, capsys):
     assert driving.main(argv + ["--no-progress"]) == 2
     assert message in capsys.readouterr().err
