@@ -1,0 +1,57 @@
+"""``python -m benchmarks.paired_difference``: pairing by seeds, pooling blocks, clear errors."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from benchmarks import paired_difference as pd
+
+
+def _ablation(path, returns, seed, partner="bc_train", variant="learned / grounded"):
+    seeds = {"agent": [seed, seed + 2], "partner": [seed + 1, seed + 3], "env": [seed, seed + 1]}
+    cell = {"variant": variant, "partner": partner, "mean": float(np.mean(returns)), "returns": list(returns),
+            "seeds": seeds}
+    path.write_text(json.dumps({"ablation": "search_rule", "cells": [cell]}))
+    return str(path)
+
+
+def test_pairs_blocks_by_seed_and_pools_them(tmp_path, capsys):
+    base = [_ablation(tmp_path / "b0.json", [10, 20, 30, 40], 0), _ablation(tmp_path / "b1.json", [0, 0], 1000)]
+    # listed in the other order: pairing goes by seeds, not by position
+    cand = [_ablation(tmp_path / "c1.json", [20, 0], 1000), _ablation(tmp_path / "c0.json", [20, 20, 40, 40], 0)]
+    out = tmp_path / "paired.json"
+    assert pd.main(["--baseline", *base, "--candidate", *cand, "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    d = np.array([20, 0, 10, 0, 10, 0], float)                     # candidate - baseline, episode by episode
+    assert doc["pooled"]["episodes"] == 6
+    assert doc["pooled"]["difference"] == pytest.approx(d.mean())
+    assert doc["pooled"]["difference_se"] == pytest.approx(d.std(ddof=1) / np.sqrt(6))
+    assert doc["pooled"]["baseline_mean"] == pytest.approx(100 / 6)
+    assert [b["episodes"] for b in doc["blocks"]] == [2, 4]
+    assert "pooled" in capsys.readouterr().out
+
+
+def test_refuses_what_cannot_be_paired(tmp_path, capsys):
+    base = _ablation(tmp_path / "b.json", [10, 20], 0)
+    other_seed = _ablation(tmp_path / "c.json", [10, 20], 7)
+    assert pd.main(["--baseline", base, "--candidate", other_seed]) == 2
+    assert "no baseline cell was played on its seeds" in capsys.readouterr().err
+    fewer = _ablation(tmp_path / "f.json", [10], 0)
+    assert pd.main(["--baseline", base, "--candidate", fewer]) == 2
+    assert "same episodes" in capsys.readouterr().err
+    assert pd.main(["--baseline", base, "--candidate", base, "--partner", "mep_s0"]) == 2
+    assert "0 cells with partner 'mep_s0'" in capsys.readouterr().err
+    broken = tmp_path / "broken.json"
+    broken.write_text("{not json")
+    assert pd.main(["--baseline", base, "--candidate", str(broken)]) == 2
+    assert "not a readable ablation JSON" in capsys.readouterr().err
+
+
+def test_reads_the_shipped_selection_cells():
+    shipped = "benchmarks/results/ablation_search_rule_replan1_counter_circuit.json"
+    (cell,) = pd.load_cells([shipped], "bc_train")
+    assert len(cell["returns"]) == cell["episodes"] == 16
+    stats = pd.paired_stats([(cell, cell)])
+    assert stats["difference"] == 0 and stats["baseline_mean"] == pytest.approx(cell["mean"])
