@@ -182,8 +182,10 @@ class WorldModelPlanner:
     def decelerations(self, state: np.ndarray, ego: int) -> np.ndarray | None:
         """(N - 1,) the other vehicles' deceleration (m/s^2, <= 0) since the last decision, for the
         braking rule (``safety_lead_decel``); None when it is off or there is no last decision."""
+        if not self.cfg.safety_lead_decel:
+            return None
         previous, self.previous_state = self.previous_state, np.array(state, np.float64)
-        if not self.cfg.safety_lead_decel or previous is None or previous.shape != state.shape:
+        if previous is None or previous.shape != state.shape:
             return None
         both = (previous[:, 0] > 0.5) & (state[:, 0] > 0.5)
         decel = np.where(both, np.minimum(state[:, 3] - previous[:, 3], 0.0) / DECISION_S, 0.0)
