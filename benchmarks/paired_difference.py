@@ -2,6 +2,7 @@
 
     python -m benchmarks.paired_difference --baseline A_seed0.json A_seed1000.json \
         --candidate B_seed0.json B_seed1000.json [--partner bc_train] [--json out.json]
+        [--variant V | --baseline-variant V1 --candidate-variant V2]
 
 Each file is an ablation JSON (``benchmarks.ablations ...``, one cell per variant and partner,
 its per-episode ``returns`` and ``seeds``). Every candidate cell is paired with the baseline cell
@@ -76,10 +77,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--candidate", nargs="+", required=True, help="ablation JSONs of the candidate")
     p.add_argument("--partner", default="bc_train")
     p.add_argument("--variant", default=None, help="the cell's variant, where a file has several")
+    p.add_argument("--baseline-variant", default=None,
+                   help="the baseline's variant, where it differs (default --variant)")
+    p.add_argument("--candidate-variant", default=None,
+                   help="the candidate's variant, where it differs (default --variant)")
     p.add_argument("--json", default=None)
     a = p.parse_args(argv)
     try:
-        pairs = pair(load_cells(a.baseline, a.partner, a.variant), load_cells(a.candidate, a.partner, a.variant))
+        pairs = pair(load_cells(a.baseline, a.partner, a.baseline_variant or a.variant),
+                     load_cells(a.candidate, a.partner, a.candidate_variant or a.variant))
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -55,3 +55,14 @@ def test_reads_the_shipped_selection_cells():
     assert len(cell["returns"]) == cell["episodes"] == 16
     stats = pd.paired_stats([(cell, cell)])
     assert stats["difference"] == 0 and stats["baseline_mean"] == pytest.approx(cell["mean"])
+
+
+def test_each_side_may_name_its_own_variant(tmp_path, capsys):
+    base = _ablation(tmp_path / "b.json", [10, 20], 0, variant="learned / grounded")
+    cand = _ablation(tmp_path / "c.json", [30, 20], 0, variant="engine / grounded")
+    assert pd.main(["--baseline", base, "--candidate", cand, "--variant", "engine / grounded"]) == 2
+    assert "variants: learned / grounded" in capsys.readouterr().err
+    out = tmp_path / "paired.json"
+    assert pd.main(["--baseline", base, "--candidate", cand, "--baseline-variant", "learned / grounded",
+                    "--candidate-variant", "engine / grounded", "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["pooled"]["difference"] == pytest.approx(10.0)
