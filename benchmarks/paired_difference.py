@@ -42,7 +42,8 @@ def load_cells(paths: Sequence[str | Path], partner: str, variant: str | None = 
             names = sorted({c.get("variant") for c in doc.get("cells", []) if c.get("partner") == partner})
             raise ValueError(f"{path}: {len(found)} cells with partner {partner!r}"
                              + (f" and variant {variant!r}" if variant else "")
-                             + (f" (variants: {', '.join(map(str, names))}; pick one with --variant)" if names else ""))
+                             + (f" (variants: {', '.join(map(str, names))}; pick one with --variant, or per side "
+                                "with --baseline-variant / --candidate-variant)" if names else ""))
         cell = found[0]
         if "returns" not in cell or "seeds" not in cell:
             raise ValueError(f"{path}: the {partner!r} cell has no per-episode returns and seeds")
