@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.tree_search import TreeSearchConfig, TreeSearchExpert
+from baselines.tree_search import OptimisticPlanner, TreeSearchConfig
 from dizco_agent.config import SamplerConfig
 from dizco_agent.driving.dataset import ExpertDataConfig
 from dizco_agent.driving.planner import DrivingPlannerConfig, WorldModelPlanner, action_paths, inverse_plan
@@ -55,7 +55,7 @@ def override_cause(paths: dict[int, np.ndarray], others: np.ndarray, model_actio
     return "ramp" if model_action in safe_actions(paths, highway, safety_ttc) else "traffic"
 
 
-def agreement_episode(planner: WorldModelPlanner, expert: TreeSearchExpert, n_vehicles: int, seed: int,
+def agreement_episode(planner: WorldModelPlanner, expert: OptimisticPlanner, n_vehicles: int, seed: int,
                       horizon: int, target_speeds: tuple[float, ...]) -> list[dict[str, Any]]:
     """One episode; a record per decision: the three actions, the override's cause, the ego's speed."""
     env = highway_merge_v0.parallel_env(n_vehicles=n_vehicles, idm_vehicles="others", ramp_vehicle=True,
@@ -69,12 +69,13 @@ def agreement_episode(planner: WorldModelPlanner, expert: TreeSearchExpert, n_ve
         target = planner.last_prediction[:, 0].mean(axis=0)
         model = inverse_plan(env.scenario.fleet[0], target, env.scenario.available_actions(0),
                              planner.cfg.match_scale)
-        plan = expert.planner.plan(env.scenario, 0, previous_action=previous)
+        plan = expert.plan(env.scenario, 0, previous_action=previous)
+        state = env.state()
         rec = {"model": model, "played": played, "expert": plan[0] if plan else played,
-               "speed": float(env.state()[0, 3]), "cause": None}
+               "speed": float(state[0, 3]), "cause": None}
         if played != model:
             paths = action_paths(env.scenario.fleet[0], env.scenario.available_actions(0))
-            rec["cause"] = override_cause(paths, np.delete(env.state(), 0, axis=0), model, planner.cfg.safety_ttc)
+            rec["cause"] = override_cause(paths, np.delete(state, 0, axis=0), model, planner.cfg.safety_ttc)
         out.append(rec)
         previous = played
         env.step({EGO: played})
@@ -120,15 +121,15 @@ def main(argv: list[str] | None = None) -> int:
             highway_merge_v0.parallel_env(n_vehicles=n, idm_vehicles="others", target_speeds=tuple(a.target_speeds))
         if a.episodes < 1:
             raise ValueError("--episodes must be >= 1")
-        if a.safety_ttc < 0:
-            raise ValueError("--safety-ttc must be >= 0")
+        cfg = DrivingPlannerConfig(mode=a.mode, samples=a.samples, safety_ttc=a.safety_ttc,
+                                   sampler=SamplerConfig(steps=a.sampler_steps), seed=a.seed)
+        expert = OptimisticPlanner(TreeSearchConfig(budget=a.budget,
+                                                    lane_change_cost=ExpertDataConfig.lane_change_cost))
         model, _ = load_world_model(a.world_model)
-        expert = TreeSearchExpert(TreeSearchConfig(budget=a.budget, lane_change_cost=ExpertDataConfig.lane_change_cost))
     except (ValueError, FileNotFoundError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    planner = WorldModelPlanner(model, DrivingPlannerConfig(mode=a.mode, samples=a.samples, safety_ttc=a.safety_ttc,
-                                                            sampler=SamplerConfig(steps=a.sampler_steps), seed=a.seed))
+    planner = WorldModelPlanner(model, cfg)
     from tqdm import tqdm
     rows = []
     with tqdm(total=len(ns) * a.episodes, desc="driving agreement") as bar:

@@ -57,4 +57,4 @@ def test_bad_arguments(capsys):
     assert driving_agreement.main(["--n-vehicles", "11"]) == 2
     assert "n_vehicles" in capsys.readouterr().err
     assert driving_agreement.main(["--safety-ttc", "-1"]) == 2
-    assert "--safety-ttc" in capsys.readouterr().err
+    assert "safety_ttc must be >= 0" in capsys.readouterr().err
