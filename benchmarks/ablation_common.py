@@ -26,7 +26,8 @@ import torch
 from baselines import registry
 from baselines.evaluate import play_pair
 from baselines.policy import Policy
-from dizco_agent.config import PlannerConfig, ProposerConfig, RuntimeConfig, ValueConfig, WorldModelConfig
+from dizco_agent.config import (PlannerConfig, ProposerConfig, RuntimeConfig, ValueConfig, WorldConditioning,
+                                WorldModelConfig)
 from dizco_agent.policy import CHECKPOINTS, DizcoPolicy, pick_device
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -246,6 +247,9 @@ def add_planner(parser: argparse.ArgumentParser, partner_mode: bool = True) -> N
     parser.add_argument("--sampler-steps", type=int, default=d.sampler.steps)
     parser.add_argument("--world-guidance", type=float, default=d.world_guidance,
                         help="CFG weight of the world model's action / partner conditions")
+    parser.add_argument("--world-conditioning", default=None, choices=[m.value for m in WorldConditioning],
+                        help="the plan and partner conditions composed (eq. 3) or as one joint condition "
+                             "(default: composed when synchronous, joint in real time)")
     if partner_mode:
         parser.add_argument("--partner-mode", default=d.partner_mode, choices=("unconditional", "infer"))
 
@@ -257,7 +261,7 @@ def planner_from(args: argparse.Namespace, models: Models, **overrides: Any) -> 
                   reward_to_go=args.reward_to_go, reward_shaping=args.reward_shaping, horizon=horizon,
                   device=models.device, seed=args.seed,
                   sampler=replace(d.sampler, steps=args.sampler_steps),
-                  world_guidance=args.world_guidance,
+                  world_guidance=args.world_guidance, world_conditioning=args.world_conditioning,
                   partner_mode=getattr(args, "partner_mode", d.partner_mode))
     return replace(cfg, **overrides)
 

@@ -5,7 +5,12 @@
 Each call: the proposer samples I plans, the world model imagines I x J futures of H = 32
 steps in one batch (composed guidance over actions and partner), the plane reward scores their
 real successors (grounded scoring, the default) and inverse dynamics grounds the best one's
-executed prefix. Configs: ``realtime`` (I=5, J=2) and ``paper`` (I=10, J=5). Uses the shipped
+executed prefix. Configs: ``realtime`` (I=5, J=2) and ``paper`` (I=10, J=5), both with the
+unconditional partner (the world model's plan condition only); ``realtime_partner_composed`` and
+``realtime_partner_joint`` plan with a partner condition as online partner inference gives one,
+its guidance composed with the plan's (eq. 3, three denoiser variants per step) or joined with it
+(``WorldConditioning.JOINT``, one). Scoring the partner's steps for the posterior is not in these
+figures: the asynchronous agent does it in a thread of its own (``BackgroundInference``). Uses the shipped
 models when present, else freshly initialised ones of the shipped configuration (latency does not
 depend on the weights; said in the output). Targets on 2 CPU cores: <= 150 ms (one tick at ~6.7
 steps/s) and <= 600 ms.
@@ -14,18 +19,31 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
+import sys
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from dizco_agent.config import PlannerConfig, ProposerConfig, WorldModelConfig
+from dizco_agent.config import PlannerConfig, ProposerConfig, RuntimeConfig, WorldConditioning, WorldModelConfig
 from dizco_agent.policy import CHECKPOINTS, DizcoPolicy
 from dizco_envs import overcooked_v0
 
-CONFIGS = (("realtime", 5, 2), ("paper", 10, 5))
+@dataclass(frozen=True)
+class LatencyConfig:
+    name: str
+    num_candidates: int                 # I
+    sims: int                           # J
+    partner: bool = False               # plan with a partner condition (as partner inference does)
+    conditioning: WorldConditioning = WorldConditioning.COMPOSED
+
+
+CONFIGS = (LatencyConfig("realtime", 5, 2), LatencyConfig("paper", 10, 5),
+           LatencyConfig("realtime_partner_composed", 5, 2, partner=True),
+           LatencyConfig("realtime_partner_joint", 5, 2, partner=True, conditioning=WorldConditioning.JOINT))
 
 
 def _models(layout: str, shipped: bool):
@@ -46,9 +64,13 @@ def measure(layout: str, repeats: int, seed: int = 0) -> dict:
     obs, _ = env.reset(seed=seed)
     rng = np.random.default_rng(seed)
     rows = []
-    for name, i_n, j_n in CONFIGS:
-        cfg = replace(PlannerConfig(), num_candidates=i_n, sims_per_candidate=j_n, partner_mode="unconditional")
-        agent = DizcoPolicy(layout, world, proposer, cfg)
+    for c in CONFIGS:
+        # A fixed training-partner id costs the world model what an inferred mix does (one id per row).
+        cfg = replace(PlannerConfig(), num_candidates=c.num_candidates, sims_per_candidate=c.sims,
+                      partner_mode="oracle" if c.partner else "unconditional", world_conditioning=c.conditioning)
+        # Synchronous, so that no plan of the agent's own runs beside the one being timed.
+        agent = DizcoPolicy(layout, world, proposer, cfg, RuntimeConfig(synchronous=True),
+                            oracle_partner=0 if c.partner else None)
         agent.act(obs["player_0"])   # warm-up: first calls allocate and build tables
         times = []
         for _ in range(repeats):
@@ -62,7 +84,9 @@ def measure(layout: str, repeats: int, seed: int = 0) -> dict:
             agent._plan(context)
             times.append((time.perf_counter() - t0) * 1000)
         agent.close()
-        rows.append({"name": name, "I": i_n, "J": j_n, "H": cfg.horizon, "median_ms": float(np.median(times)),
+        rows.append({"name": c.name, "I": c.num_candidates, "J": c.sims, "H": cfg.horizon,
+                     "partner_condition": c.partner, "world_conditioning": c.conditioning.value,
+                     "median_ms": float(np.median(times)),
                      "p95_ms": float(np.percentile(times, 95)), "repeats": repeats,
                      "sampler_steps": cfg.sampler.steps})
     params = {"world_model": sum(p.numel() for p in world.parameters()),
@@ -88,8 +112,9 @@ def main(argv: list[str] | None = None) -> int:
     for r in result["configs"]:
         print(f"| {r['name']} | {r['I']} | {r['J']} | {r['H']} | {r['median_ms']:.1f} | {r['p95_ms']:.1f} |")
     if args.json:
-        args.json.write_text(json.dumps({"configs": result["configs"], **{k: v for k, v in result.items()
-                                                                          if k != "configs"}}, indent=1))
+        command = shlex.join(["python", "-m", "benchmarks.latency", *(sys.argv[1:] if argv is None else argv)])
+        args.json.write_text(json.dumps({"configs": result["configs"], "command": command,
+                                         **{k: v for k, v in result.items() if k != "configs"}}, indent=1))
     return 0
 
 

@@ -144,6 +144,17 @@ class PartnerMode(str, Enum):
     ORACLE = "oracle"                 # the true training partner's id (evaluation with training partners)
 
 
+class WorldConditioning(str, Enum):
+    """How the world model's plan and partner conditions enter its guidance (``DizcoPolicy``)."""
+
+    # Paper eq. 3: D_u + w (D_plan - D_u) + w (D_partner - D_u), three denoiser variants per step.
+    COMPOSED = "composed"
+    # Both conditions as one: D_u + w (D_plan,partner - D_u); at w = 1 the plain conditional
+    # model, one variant per step. The model is trained with each condition dropped
+    # independently, so it knows the pair; the composition assumes they act independently.
+    JOINT = "joint"
+
+
 @dataclass(frozen=True)
 class PlannerConfig:
     """Algorithm 1's knobs. Paper (offline): I=10, J=5; real time: I=5, J=2; H=32, H_plan=8, rtg=150.
@@ -189,6 +200,14 @@ class PlannerConfig:
     # (search-rule ablation, --world-guidance 2.0): counter circuit 98.8 vs 91.2 at 1,
     # multi-strategy 82.5 vs 90.0; not better on both layouts, so 1.
     world_guidance: float = 1.0
+    # With a partner condition (partner_mode infer / oracle); unconditional sampling is one
+    # variant either way. COMPOSED costs three world-model variants per sampler step: on one CPU
+    # thread ~420 ms per real-time plan against ~240 ms JOINT (counter circuit, I = 5, J = 2), so
+    # in real time the planner fell 3-5 ticks behind the game. None: COMPOSED when synchronous
+    # (offline: the tables are of it), JOINT in the asynchronous runtime. With bc_train, n = 16,
+    # a plan every step (search-rule ablation, --world-conditioning joint): counter circuit 93.8
+    # vs 91.2 composed (paired +2.5 +- 1.7), multi-strategy 91.2 vs 90.0 (+1.2 +- 6.4).
+    world_conditioning: WorldConditioning | None = None
     partner_mode: PartnerMode = PartnerMode.INFER
     aggregate: Aggregate = Aggregate.MAX   # rank candidates by their best or mean imagined return
     # The rest of the previously chosen plan re-enters the search as a candidate that wins ties.
@@ -259,6 +278,12 @@ class PlannerConfig:
         except ValueError:
             raise ValueError(f"unknown partner_mode {self.partner_mode!r}; valid: "
                              f"{', '.join(m.value for m in PartnerMode)}") from None
+        try:
+            if self.world_conditioning is not None:
+                object.__setattr__(self, "world_conditioning", WorldConditioning(self.world_conditioning))
+        except ValueError:
+            raise ValueError(f"unknown world_conditioning {self.world_conditioning!r}; valid: "
+                             f"{', '.join(m.value for m in WorldConditioning)}") from None
         if self.frame_tiebreak and self.vote_tiebreak:
             raise ValueError("frame_tiebreak and vote_tiebreak are two rules for the same ties; pick one")
         try:
@@ -277,7 +302,9 @@ class RuntimeConfig:
     # plan lands, so each plays only the 1-2 ticks the next one takes, as the synchronous agent
     # re-plans every 1-2 steps; at 4 each plan played ~5 steps open-loop. With lookahead, vs the
     # training partner bc_train (real-time ablation, counter circuit, n = 10 over seeds 0 and 7):
-    # 38.0 at 8, 15.0 at 4 (n = 4); without lookahead 20.0 at 8.
+    # 38.0 at 8, 15.0 at 4 (n = 4); without lookahead 20.0 at 8. A landed plan fills the queue
+    # to 8, so the next starts one tick later; at 16 it starts at once (173 plans per episode
+    # instead of 128), for no gain: with the joint world condition, n = 8, 65.0 vs 67.5 at 8.
     replan_threshold: int = 8
     synchronous: bool = False          # True: plan in the caller's thread (offline evaluation)
     fallback_action: int = 4           # STAY when the queue is empty

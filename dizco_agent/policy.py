@@ -35,7 +35,7 @@ from dizco_envs.overcooked.lossless import encode_lossless
 from dizco_envs.overcooked.observations import ObsType
 from dizco_envs.overcooked_v0 import AGENTS
 
-from .config import PartnerMode, PlannerConfig, RuntimeConfig, planner_and_runtime
+from .config import PartnerMode, PlannerConfig, RuntimeConfig, WorldConditioning, planner_and_runtime
 from .dataset import dynamic_planes, full_planes
 from .planning.inverse_dynamics import InverseDynamics
 from .planning.reward import PlaneReward, planner_reward
@@ -99,7 +99,8 @@ class LearnedImaginer:
         if partner.ids:
             guidance["partner"] = self.cfg.world_guidance
         g = torch.Generator(device=self.model.device).manual_seed(seed)
-        x = self.model.sample(states, actions, ids, sampler_cfg=self.cfg.sampler, guidance=guidance, generator=g)
+        x = self.model.sample(states, actions, ids, sampler_cfg=self.cfg.sampler, guidance=guidance, generator=g,
+                              joint=self.cfg.world_conditioning is WorldConditioning.JOINT)
         planes = self.model.decode_planes(x).cpu().numpy()           # (B, H, W, Hg, 26)
         return dynamic_planes(planes).reshape(i_n, sims, *planes.shape[1:2], 20, *planes.shape[2:4])
 
@@ -122,6 +123,9 @@ class DizcoPolicy(PolicyBase):
             raise ValueError("PlannerConfig.value_steps needs a value model (value_model=...)")
         if planner.partner_mode is PartnerMode.ORACLE and oracle_partner is None:
             raise ValueError("partner_mode 'oracle' needs oracle_partner (a training partner id)")
+        if planner.world_conditioning is None:   # COMPOSED offline, JOINT in real time (PlannerConfig)
+            planner = replace(planner, world_conditioning=WorldConditioning.COMPOSED if runtime.synchronous
+                              else WorldConditioning.JOINT)
         self.layout = load_layout(layout)
         self.obs_shape = (self.layout.width, self.layout.height, 26)
         self.agent, self.horizon = agent, horizon
@@ -132,6 +136,12 @@ class DizcoPolicy(PolicyBase):
         self.value = LearnedValue(value_model, self.layout) if value_model is not None else None
         self.inverse = InverseDynamics(self.layout, horizon, margin=planner.grounding_margin)
         self.partner_inference = partner_inference
+        # Asynchronous: the partner's steps are scored in a thread of their own, off the planner's
+        # path; synchronous: in the planner's call, so that an offline game is reproducible.
+        self._background = None
+        if partner_inference is not None and not runtime.synchronous:
+            from .planning.partner_inference import BackgroundInference
+            self._background = BackgroundInference(partner_inference)
         self.oracle_partner = oracle_partner
         self.history_len = getattr(getattr(proposer, "cfg", None), "history", 4) + 1
         self.runtime = AgentRuntime(self._plan, runtime)
@@ -180,7 +190,9 @@ class DizcoPolicy(PolicyBase):
         self._last_action: int | None = None
         self._partner_action = int(Action.STAY)   # the partner's last action (lookahead's guess)
         self._chosen: tuple[int, np.ndarray] | None = None   # (start tick, plan) of the last search
-        if self.partner_inference is not None:
+        if self._background is not None:
+            self._background.reset()
+        elif self.partner_inference is not None:
             self.partner_inference.reset()
 
     def act(self, observation: np.ndarray) -> int:
@@ -192,7 +204,9 @@ class DizcoPolicy(PolicyBase):
         if self._state is not None and self.runtime.lookahead:
             seen = self.inverse.consistent_partner_actions(self._state, state, 0, self._last_action)
             self._partner_action = int(seen[0]) if len(seen) else int(Action.STAY)
-        if self._state is not None and self.partner_inference is not None:
+        if self._state is not None and self._background is not None:
+            self._background.submit(self._state, state, 0)
+        elif self._state is not None and self.partner_inference is not None:
             # Scored in the planner's thread (``_plan``): running every hypothesis partner here
             # would make this call, which the game waits on, as slow as a plan.
             self._transitions.append((self._state, state))
@@ -215,7 +229,11 @@ class DizcoPolicy(PolicyBase):
         mode = self.planner_cfg.partner_mode
         if mode is PartnerMode.ORACLE:
             return PartnerCondition.single(self.oracle_partner)
-        if mode is PartnerMode.INFER and self.partner_inference is not None:
+        if mode is PartnerMode.INFER and self._background is not None:
+            mixed = self._background.mix()
+            if mixed is not None:
+                return PartnerCondition(tuple(int(i) for i in mixed[0]), tuple(float(w) for w in mixed[1]))
+        elif mode is PartnerMode.INFER and self.partner_inference is not None:
             while self._transitions:              # deque: appended by act, drained here (thread-safe)
                 prev, nxt = self._transitions.popleft()
                 self.partner_inference.update_transition(prev, nxt, ego_seat=0)
@@ -277,3 +295,5 @@ class DizcoPolicy(PolicyBase):
 
     def close(self) -> None:
         self.runtime.close()
+        if self._background is not None:
+            self._background.close()

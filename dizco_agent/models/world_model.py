@@ -181,14 +181,17 @@ class WorldModel(nn.Module):
 
     @torch.no_grad()
     def sample(self, state, actions=None, partner=None, sampler_cfg: SamplerConfig = SamplerConfig(),
-               guidance: Mapping[str, float] | None = None, generator: torch.Generator | None = None) -> Tensor:
+               guidance: Mapping[str, float] | None = None, generator: torch.Generator | None = None,
+               joint: bool = False) -> Tensor:
         """Normalised futures x (B, H, C_dyn, W, Hg) for a batch (all I x J futures in one call).
 
         ``guidance`` None: plain conditional sampling on what is given (one forward per step).
         ``guidance`` {"actions": w_a, "partner": w_p} (any subset): composed CFG, eq. 3, over the
         named conditions - the unconditional variant drops all named ones, variant k keeps only
-        condition k; conditions not named stay as given in every variant. Use ``decode_planes``
-        on the result to get integer planes.
+        condition k; conditions not named stay as given in every variant. ``joint``: the named
+        conditions enter together as one condition instead (D_u + w (D_all - D_u), eq. 2; their
+        weights must be equal), one forward per step at w = 1 instead of len(guidance) + 1. Use
+        ``decode_planes`` on the result to get integer planes.
         """
         dev = self.device
         state = as_tensor(state, torch.float32, dev)
@@ -205,8 +208,14 @@ class WorldModel(nn.Module):
             kept = {n: (given[n] if (n not in names or n == on) else None) for n in GUIDED_CONDITIONS}
             return self.condition(state, kept["actions"], kept["partner"], features=features)
 
-        conds = [variant(None)] + [variant(n) for n in names]
         weights = [float(guidance[n]) for n in names] if guidance else []
+        if joint and len(names) > 1:
+            if len(set(weights)) > 1:
+                raise ValueError(f"joint guidance needs one weight for all of {names}, got {dict(guidance)}")
+            conds = [variant(None), self.condition(state, given["actions"], given["partner"], features=features)]
+            weights = weights[:1]
+        else:
+            conds = [variant(None)] + [variant(n) for n in names]
         shape = (state.shape[0], self.cfg.horizon, *self.frame_shape)
         change = sample(lambda x, s: guided(self.denoise, x, s, conds, weights), shape, sampler_cfg, generator, dev)
         return self.current_frame(state) + change

@@ -182,3 +182,67 @@ class PartnerInference:
         post = self.posterior()
         top = np.argsort(-post, kind="stable")[:k]
         return self.partner_ids[top], post[top] / post[top].sum()
+
+
+class BackgroundInference:
+    """A ``PartnerInference`` fed in a thread of its own (the asynchronous runtime).
+
+    Why: scoring one real step runs every training partner's policy (~35 ms for counter
+    circuit's 24), and a real-time plan spans 3-5 steps, so draining them in the planner's
+    thread added ~150 ms to every plan. Here each transition is scored as it arrives, on the
+    other core, and the planner reads the latest posterior without waiting (a snapshot taken
+    after each step). ``reset`` (a new episode) discards whatever of the old episode is still
+    queued. One producer (the game loop calling ``submit``), one worker.
+    """
+
+    def __init__(self, inference: PartnerInference):
+        import queue
+        import threading
+        self.inference = inference
+        self._lock = threading.Lock()          # guards ``inference`` and the generation
+        self._queue: queue.SimpleQueue = queue.SimpleQueue()
+        self._generation = 0
+        self._submitted = 0                    # written by the producer only
+        self._done = 0                         # written by the worker only
+        self._snapshot: tuple[np.ndarray, np.ndarray] | None = None
+        self._thread = threading.Thread(target=self._run, name="partner-inference", daemon=True)
+        self._thread.start()
+
+    def submit(self, state: EngineState, next_state: EngineState, ego_seat: int) -> None:
+        """Queue one real transition for scoring; returns at once."""
+        self._submitted += 1
+        self._queue.put((self._generation, state, next_state, ego_seat))
+
+    def _run(self) -> None:
+        while (item := self._queue.get()) is not None:
+            generation, state, next_state, ego_seat = item
+            with self._lock:
+                if generation == self._generation:   # else: queued before a reset
+                    self.inference.update_transition(state, next_state, ego_seat)
+                    if self.inference.num_observations:
+                        self._snapshot = self.inference.mix()
+            self._done += 1
+
+    def mix(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """``PartnerInference.mix()`` after the latest step scored; None before the first one."""
+        return self._snapshot
+
+    def drain(self, timeout: float = 10.0) -> bool:
+        """Wait until everything submitted so far is scored (tests, diagnostics); False on timeout."""
+        import time
+        deadline = time.monotonic() + timeout
+        while self._done < self._submitted:
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.001)
+        return True
+
+    def reset(self) -> None:
+        with self._lock:
+            self._generation += 1
+            self._snapshot = None
+            self.inference.reset()
+
+    def close(self) -> None:
+        self._queue.put(None)
+        self._thread.join(5)

@@ -143,6 +143,35 @@ def test_world_model_guidance_variants_are_the_named_drops():
         wm.sample(state, acts, partner, cfg, {"reward": 1.0})
 
 
+
+def test_world_model_joint_guidance_is_one_condition_of_both():
+    torch.manual_seed(0)
+    wm = WorldModel(tiny_wm()).eval()
+    with torch.no_grad():   # fresh, the zero-initialised layers make the net additive in its conditions
+        for p in wm.parameters():
+            p.add_(0.1 * torch.randn_like(p))
+    state = wm.static_planes.expand(2, 8, 5, 26)
+    acts, partner = torch.randint(0, 6, (2, H)), torch.tensor([1, 2])
+    x, sigma = torch.randn(2, H, 20, 8, 5), torch.full((2,), 0.7)
+    cfg = SamplerConfig(steps=1, sigma_max=0.7, sigma_min=0.7)   # one Euler step to 0 returns D itself
+    def g():
+        return torch.Generator().manual_seed(0)
+    x0 = torch.randn(x.shape, generator=g()) * 0.7
+    origin = wm.current_frame(state)
+    d_both = wm.denoise(x0, sigma, wm.condition(state, acts, partner))
+    d_u = wm.denoise(x0, sigma, wm.condition(state, None, None))
+    joint = wm.sample(state, acts, partner, cfg, {"actions": 2.0, "partner": 2.0}, g(), joint=True)
+    torch.testing.assert_close(joint, origin + d_u + 2.0 * (d_both - d_u), atol=1e-5, rtol=1e-4)
+    at_one = wm.sample(state, acts, partner, cfg, {"actions": 1.0, "partner": 1.0}, g(), joint=True)
+    torch.testing.assert_close(at_one, wm.sample(state, acts, partner, cfg, None, g()), atol=1e-5, rtol=1e-4)
+    composed = wm.sample(state, acts, partner, cfg, {"actions": 1.0, "partner": 1.0}, g())
+    assert not torch.allclose(composed, at_one, atol=1e-4)      # eq. 3 is not the joint condition
+    # With one guided condition there is nothing to join: the same as eq. 2.
+    one = wm.sample(state, acts, partner, cfg, {"actions": 1.5}, g(), joint=True)
+    torch.testing.assert_close(one, wm.sample(state, acts, partner, cfg, {"actions": 1.5}, g()))
+    with pytest.raises(ValueError, match="one weight"):
+        wm.sample(state, acts, partner, cfg, {"actions": 1.0, "partner": 2.0}, g(), joint=True)
+
 def test_condition_dropout_rate_and_whole_rows():
     torch.manual_seed(0)
     ids = torch.randint(0, 6, (4000, H))

@@ -8,7 +8,7 @@ from baselines import registry
 from baselines.registry import PartnerEntry
 from dizco_agent.dataset import dynamic_planes
 from dizco_agent.planning.inverse_dynamics import InverseDynamics
-from dizco_agent.planning.partner_inference import InferenceConfig, PartnerInference
+from dizco_agent.planning.partner_inference import BackgroundInference, InferenceConfig, PartnerInference
 from dizco_agent.planning.reward import PlaneReward, RewardConfig
 from dizco_envs.overcooked import Action, EngineState, load_layout, step
 from dizco_envs.overcooked.constants import EVENT_INDEX, Obj
@@ -175,6 +175,34 @@ def test_partner_posterior_concentrates_on_the_generator(true_index):
     assert ids[0] == PARTNERS[true_index].partner_id and len(ids) == 2 and np.isclose(weights.sum(), 1)
     inf.reset()
     assert inf.num_observations == 0
+
+
+def test_background_inference_scores_what_the_planner_would_and_forgets_on_reset():
+    layout = "counter_circuit"
+    history = _history(layout, PARTNERS[2].name, 30, seed=2)
+    direct = PartnerInference(layout, PARTNERS, InferenceConfig(window=60, top_k=2))
+    background = BackgroundInference(PartnerInference(layout, PARTNERS, InferenceConfig(window=60, top_k=2)))
+    try:
+        assert background.mix() is None
+        for s, nxt, _ in history:
+            direct.update_transition(s, nxt, ego_seat=0)
+            background.submit(s, nxt, ego_seat=0)
+        assert background.drain()
+        ids, weights = background.mix()
+        np.testing.assert_array_equal(ids, direct.mix()[0])
+        np.testing.assert_allclose(weights, direct.mix()[1])
+        np.testing.assert_allclose(background.inference.posterior(), direct.posterior())
+        for s, nxt, _ in history:            # a new episode starts while these are still queued
+            background.submit(s, nxt, ego_seat=0)
+        background.reset()
+        assert background.mix() is None
+        for s, nxt, _ in history[:3]:
+            background.submit(s, nxt, ego_seat=0)
+        assert background.drain()
+        assert background.inference.num_observations == 3      # none of the old episode's steps
+    finally:
+        background.close()
+    assert not background._thread.is_alive()
 
 
 def test_partner_inference_refuses_the_proxy():

@@ -179,6 +179,45 @@ def test_unknown_aggregate_is_an_error_that_lists_the_valid_ones():
         PlannerConfig(aggregate="median")
 
 
+
+def test_world_conditioning_is_checked_and_reaches_the_world_model():
+    from types import SimpleNamespace
+
+    from dizco_agent.config import WorldConditioning
+    from dizco_agent.planning.search import PartnerCondition
+    from dizco_agent.policy import LearnedImaginer
+    assert PlannerConfig(world_conditioning="joint").world_conditioning is WorldConditioning.JOINT
+    with pytest.raises(ValueError, match="unknown world_conditioning 'summed'.*composed, joint"):
+        PlannerConfig(world_conditioning="summed")
+
+    class Seen(Exception):
+        pass
+
+    class StubModel:
+        cfg, device = SimpleNamespace(num_partners=3), "cpu"
+
+        def sample(self, states, actions, ids, **kw):
+            raise Seen(kw["guidance"], kw["joint"], ids.tolist())
+
+    plans = np.zeros((2, 4), np.int64)
+    for mode, joint in (("composed", False), ("joint", True)):
+        imaginer = LearnedImaginer(StubModel(), PlannerConfig(world_conditioning=mode))
+        with pytest.raises(Seen) as seen:
+            imaginer.imagine(np.zeros((8, 5, 26)), plans, PartnerCondition.single(1), 1, seed=0)
+        assert seen.value.args == ({"actions": 1.0, "partner": 1.0}, joint, [1, 1])
+    # Unset, it is eq. 3 offline and the cheaper joint condition in real time; set, it is kept.
+    assert PlannerConfig().world_conditioning is None
+    for runtime, planner, expected in ((RuntimeConfig(synchronous=True), {}, WorldConditioning.COMPOSED),
+                                       (RuntimeConfig(synchronous=False), {}, WorldConditioning.JOINT),
+                                       (RuntimeConfig(synchronous=False), {"world_conditioning": "composed"},
+                                        WorldConditioning.COMPOSED)):
+        agent = _tiny_agent(runtime=runtime, **planner)
+        try:
+            assert agent.planner_cfg.world_conditioning is expected
+            assert agent.imaginer.cfg.world_conditioning is expected
+        finally:
+            agent.close()
+
 def test_grounded_steps_must_be_positive_and_reach_the_search(monkeypatch):
     with pytest.raises(ValueError, match="grounded_steps must be None or >= 1, got 0"):
         PlannerConfig(grounded_steps=0)

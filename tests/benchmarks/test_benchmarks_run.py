@@ -53,8 +53,14 @@ def test_latency_tiny(tmp_path):
     from benchmarks import latency
     out = tmp_path / "lat.json"
     latency.main(["--repeats", "1", "--threads", "1", "--json", str(out)])
-    rows = json.loads(out.read_text())["configs"]
-    assert [(r["name"], r["I"], r["J"], r["H"]) for r in rows] == [("realtime", 5, 2, 32), ("paper", 10, 5, 32)]
+    doc = json.loads(out.read_text())
+    assert doc["command"] == f"python -m benchmarks.latency --repeats 1 --threads 1 --json {out}"
+    rows = doc["configs"]
+    assert [(r["name"], r["I"], r["J"], r["H"]) for r in rows] == [
+        ("realtime", 5, 2, 32), ("paper", 10, 5, 32), ("realtime_partner_composed", 5, 2, 32),
+        ("realtime_partner_joint", 5, 2, 32)]
+    assert [(r["partner_condition"], r["world_conditioning"]) for r in rows[2:]] == [(True, "composed"),
+                                                                                   (True, "joint")]
     assert all(r["median_ms"] > 0 and r["p95_ms"] >= r["median_ms"] for r in rows)
 
 
