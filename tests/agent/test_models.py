@@ -118,15 +118,20 @@ def test_guidance_arithmetic():
         guided(denoise, x, sigma, [u, c1], [1.0, 2.0])
 
 
-def test_world_model_guidance_variants_are_the_named_drops():
-    torch.manual_seed(0)
-    wm = WorldModel(tiny_wm()).eval()
+def _one_step_setup(wm: WorldModel):
+    """A batch of 2 and a sampler whose single Euler step to 0 returns D itself: (state, plan,
+    partner ids, a noise-shaped tensor, sigma, the sampler config, a fresh seeded generator)."""
     state = wm.static_planes.expand(2, 8, 5, 26)
     acts, partner = torch.randint(0, 6, (2, H)), torch.tensor([1, 2])
     x, sigma = torch.randn(2, H, 20, 8, 5), torch.full((2,), 0.7)
-    cfg = SamplerConfig(steps=1, sigma_max=0.7, sigma_min=0.7)   # one Euler step to 0 returns D itself
-    def g():
-        return torch.Generator().manual_seed(0)
+    cfg = SamplerConfig(steps=1, sigma_max=0.7, sigma_min=0.7)
+    return state, acts, partner, x, sigma, cfg, lambda: torch.Generator().manual_seed(0)
+
+
+def test_world_model_guidance_variants_are_the_named_drops():
+    torch.manual_seed(0)
+    wm = WorldModel(tiny_wm()).eval()
+    state, acts, partner, x, sigma, cfg, g = _one_step_setup(wm)
     x0 = sample(lambda xx, s: xx, x.shape, cfg, g())          # the noise sample() starts from
     assert torch.allclose(x0, torch.randn(x.shape, generator=g()) * 0.7)
     composed = wm.sample(state, acts, partner, cfg, {"actions": 1.5, "partner": 0.5}, g())
@@ -143,19 +148,13 @@ def test_world_model_guidance_variants_are_the_named_drops():
         wm.sample(state, acts, partner, cfg, {"reward": 1.0})
 
 
-
 def test_world_model_joint_guidance_is_one_condition_of_both():
     torch.manual_seed(0)
     wm = WorldModel(tiny_wm()).eval()
     with torch.no_grad():   # fresh, the zero-initialised layers make the net additive in its conditions
         for p in wm.parameters():
             p.add_(0.1 * torch.randn_like(p))
-    state = wm.static_planes.expand(2, 8, 5, 26)
-    acts, partner = torch.randint(0, 6, (2, H)), torch.tensor([1, 2])
-    x, sigma = torch.randn(2, H, 20, 8, 5), torch.full((2,), 0.7)
-    cfg = SamplerConfig(steps=1, sigma_max=0.7, sigma_min=0.7)   # one Euler step to 0 returns D itself
-    def g():
-        return torch.Generator().manual_seed(0)
+    state, acts, partner, x, sigma, cfg, g = _one_step_setup(wm)
     x0 = torch.randn(x.shape, generator=g()) * 0.7
     origin = wm.current_frame(state)
     d_both = wm.denoise(x0, sigma, wm.condition(state, acts, partner))
