@@ -273,24 +273,22 @@ class PlannerConfig:
                              f"grounded_steps={self.grounded_steps}")
         if self.grounded_steps is not None and self.grounded_steps < 1:
             raise ValueError(f"grounded_steps must be None or >= 1, got {self.grounded_steps}")
-        try:
-            object.__setattr__(self, "partner_mode", PartnerMode(self.partner_mode))
-        except ValueError:
-            raise ValueError(f"unknown partner_mode {self.partner_mode!r}; valid: "
-                             f"{', '.join(m.value for m in PartnerMode)}") from None
-        try:
-            if self.world_conditioning is not None:
-                object.__setattr__(self, "world_conditioning", WorldConditioning(self.world_conditioning))
-        except ValueError:
-            raise ValueError(f"unknown world_conditioning {self.world_conditioning!r}; valid: "
-                             f"{', '.join(m.value for m in WorldConditioning)}") from None
+        _coerce_enum(self, "partner_mode", PartnerMode)
+        if self.world_conditioning is not None:
+            _coerce_enum(self, "world_conditioning", WorldConditioning)
         if self.frame_tiebreak and self.vote_tiebreak:
             raise ValueError("frame_tiebreak and vote_tiebreak are two rules for the same ties; pick one")
-        try:
-            object.__setattr__(self, "aggregate", Aggregate(self.aggregate))
-        except ValueError:
-            raise ValueError(f"unknown aggregate {self.aggregate!r}; valid: "
-                             f"{', '.join(a.value for a in Aggregate)}") from None
+        _coerce_enum(self, "aggregate", Aggregate)
+
+
+def _coerce_enum(cfg: Any, name: str, enum: type[Enum]) -> None:
+    """Set the frozen field ``name`` of ``cfg`` to its ``enum`` member (a string value is accepted);
+    an unknown value is an error that lists the valid ones."""
+    value = getattr(cfg, name)
+    try:
+        object.__setattr__(cfg, name, enum(value))
+    except ValueError:
+        raise ValueError(f"unknown {name} {value!r}; valid: {', '.join(m.value for m in enum)}") from None
 
 
 @dataclass(frozen=True)

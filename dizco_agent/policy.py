@@ -229,18 +229,22 @@ class DizcoPolicy(PolicyBase):
         mode = self.planner_cfg.partner_mode
         if mode is PartnerMode.ORACLE:
             return PartnerCondition.single(self.oracle_partner)
-        if mode is PartnerMode.INFER and self._background is not None:
-            mixed = self._background.mix()
-            if mixed is not None:
-                return PartnerCondition(tuple(int(i) for i in mixed[0]), tuple(float(w) for w in mixed[1]))
-        elif mode is PartnerMode.INFER and self.partner_inference is not None:
-            while self._transitions:              # deque: appended by act, drained here (thread-safe)
-                prev, nxt = self._transitions.popleft()
-                self.partner_inference.update_transition(prev, nxt, ego_seat=0)
-            if self.partner_inference.num_observations:
-                ids, weights = self.partner_inference.mix()
-                return PartnerCondition(tuple(int(i) for i in ids), tuple(float(w) for w in weights))
+        mixed = self._inferred_mix() if mode is PartnerMode.INFER else None
+        if mixed is not None:
+            ids, weights = mixed
+            return PartnerCondition(tuple(int(i) for i in ids), tuple(float(w) for w in weights))
         return PartnerCondition.unconditional()
+
+    def _inferred_mix(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Partner inference's (ids, weights) of the steps seen so far; None before any (or without it)."""
+        if self._background is not None:
+            return self._background.mix()
+        if self.partner_inference is None:
+            return None
+        while self._transitions:              # deque: appended by act, drained here (thread-safe)
+            prev, nxt = self._transitions.popleft()
+            self.partner_inference.update_transition(prev, nxt, ego_seat=0)
+        return self.partner_inference.mix() if self.partner_inference.num_observations else None
 
     def _predict(self, context, committed: list[int]):
         """The context ``committed`` ego actions later: the real engine stepped with them, the

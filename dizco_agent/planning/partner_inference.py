@@ -29,6 +29,9 @@ episode restart) is skipped.
 """
 from __future__ import annotations
 
+import queue
+import threading
+import time
 from collections import deque
 from dataclasses import dataclass
 from typing import Sequence
@@ -196,8 +199,6 @@ class BackgroundInference:
     """
 
     def __init__(self, inference: PartnerInference):
-        import queue
-        import threading
         self.inference = inference
         self._lock = threading.Lock()          # guards ``inference`` and the generation
         self._queue: queue.SimpleQueue = queue.SimpleQueue()
@@ -229,7 +230,6 @@ class BackgroundInference:
 
     def drain(self, timeout: float = 10.0) -> bool:
         """Wait until everything submitted so far is scored (tests, diagnostics); False on timeout."""
-        import time
         deadline = time.monotonic() + timeout
         while self._done < self._submitted:
             if time.monotonic() > deadline:
