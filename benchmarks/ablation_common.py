@@ -247,9 +247,9 @@ def add_planner(parser: argparse.ArgumentParser, partner_mode: bool = True) -> N
     parser.add_argument("--sampler-steps", type=int, default=d.sampler.steps)
     parser.add_argument("--world-guidance", type=float, default=d.world_guidance,
                         help="CFG weight of the world model's action / partner conditions")
-    parser.add_argument("--world-conditioning", default=None, choices=[m.value for m in WorldConditioning],
-                        help="the plan and partner conditions composed (eq. 3) or as one joint condition "
-                             "(default: composed when synchronous, joint in real time)")
+    parser.add_argument("--world-conditioning", default=d.world_conditioning.value,
+                        choices=[m.value for m in WorldConditioning],
+                        help="the plan and partner conditions composed (eq. 3) or as one joint condition")
     if partner_mode:
         parser.add_argument("--partner-mode", default=d.partner_mode, choices=("unconditional", "infer"))
 

@@ -108,26 +108,33 @@ class _Batched:
 METHODS: tuple[Method, ...] = (
     Method("dizco_infer", "DiZCo, partner inferred online from recent history", "dizco", _dizco("infer")),
     Method("dizco_uncond", "DiZCo, unconditional world model (dropped partner id)", "dizco", _dizco("unconditional")),
+    # The opt-in rows below are of eq. 3 (the plan and partner conditions composed,
+    # PlannerConfig.world_conditioning), the offline default when they were measured.
+    # The previous offline default itself; opt-in: --methods dizco_composed.
+    Method("dizco_composed", "DiZCo with partner inference, the plan and partner conditions composed (eq. 3)",
+           "dizco", _dizco("infer", world_conditioning="composed"), default=False),
     # The paper's offline search budget; the shipped default is its real-time one (I = 5, J = 2).
     # About 2.5x the planning time, so not in the main job: --methods dizco_i10_j5. Pinned to the
     # planner it was measured with (Algorithm 1's scoring on the frames, a plan every 2 steps).
     Method("dizco_i10_j5", "DiZCo with partner inference and the paper's offline search, I = 10, J = 5, "
            "scored on the imagined frames, re-planning every 2 steps", "dizco",
-           _dizco("infer", num_candidates=10, sims_per_candidate=5, score_grounded=False, plan_steps=2),
+           _dizco("infer", num_candidates=10, sims_per_candidate=5, score_grounded=False, plan_steps=2,
+                  world_conditioning="composed"),
            default=False),
     # Algorithm 1's scoring on the imagined frames (the default scores them on their real
     # successors, PlannerConfig.score_grounded), re-planning every 2 steps as when it was the
     # default; opt-in: --methods dizco_frames.
     Method("dizco_frames", "DiZCo with partner inference, each imagined future scored on its frames (Algorithm 1), "
-           "re-planning every 2 steps", "dizco", _dizco("infer", score_grounded=False, plan_steps=2), default=False),
+           "re-planning every 2 steps", "dizco", _dizco("infer", score_grounded=False, plan_steps=2,
+                                          world_conditioning="composed"), default=False),
     # The previous default, re-planning every 2 steps (PlannerConfig.plan_steps is 1 since): half
     # the planning; opt-in: --methods dizco_replan2.
     Method("dizco_replan2", "DiZCo with partner inference, re-planning every 2 steps", "dizco",
-           _dizco("infer", plan_steps=2), default=False),
+           _dizco("infer", plan_steps=2, world_conditioning="composed"), default=False),
     # The learned state value at the end of an 8-step grounded prefix (PlannerConfig.value_steps);
     # opt-in: --methods dizco_value.
     Method("dizco_value", "DiZCo with partner inference, 8 steps grounded and then the learned state value",
-           "dizco", _dizco("infer", value_steps=8), default=False),
+           "dizco", _dizco("infer", value_steps=8, world_conditioning="composed"), default=False),
     Method("proposer_only", "the action proposal model alone (no world model, no search)", "proposer_only",
            _proposer_only),
     Method("gamma_ha", "GAMMA-style: PPO vs partners sampled from the human-adapted VAE (counter circuit: started at "
@@ -155,7 +162,9 @@ def evaluate(method: Method, layout: str, partner_name: str, episodes: int, seed
     b = play_pair(layout, registry.load(partner_name, layout=layout, seed=seed + 3), second, episodes, seed=seed + 1)
     returns = np.array(a.returns + b.returns)
     return {"mean": float(returns.mean()), "std": float(returns.std()), "episodes": int(returns.size),
-            "as_player_0": [a.mean, a.std], "as_player_1": [b.mean, b.std]}
+            "as_player_0": [a.mean, a.std], "as_player_1": [b.mean, b.std],
+            # Per episode (seat 0's, then seat 1's), so two rows on the same seeds can be paired.
+            "returns": [float(r) for r in returns]}
 
 
 def _evaluate_cell(job: tuple[str, str, str, int, int]) -> dict | None:

@@ -203,11 +203,12 @@ class PlannerConfig:
     # With a partner condition (partner_mode infer / oracle); unconditional sampling is one
     # variant either way. COMPOSED costs three world-model variants per sampler step: on one CPU
     # thread ~420 ms per real-time plan against ~240 ms JOINT (counter circuit, I = 5, J = 2), so
-    # in real time the planner fell 3-5 ticks behind the game. None: COMPOSED when synchronous
-    # (offline: the tables are of it), JOINT in the asynchronous runtime. With bc_train, n = 16,
-    # a plan every step (search-rule ablation, --world-conditioning joint): counter circuit 93.8
-    # vs 91.2 composed (paired +2.5 +- 1.7), multi-strategy 91.2 vs 90.0 (+1.2 +- 6.4).
-    world_conditioning: WorldConditioning | None = None
+    # in real time the planner fell 3-5 ticks behind the game. With bc_train, n = 16, a plan every
+    # step (search-rule ablation, --world-conditioning joint): counter circuit 93.8 vs 91.2 composed
+    # (paired +2.5 +- 1.7), multi-strategy 91.2 vs 90.0 (+1.2 +- 6.4): above eq. 3 on both layouts,
+    # so JOINT by the switch rule fixed before any proxy run, offline as in real time. The previous
+    # offline default (eq. 3) is the zsc row dizco_composed.
+    world_conditioning: WorldConditioning = WorldConditioning.JOINT
     partner_mode: PartnerMode = PartnerMode.INFER
     aggregate: Aggregate = Aggregate.MAX   # rank candidates by their best or mean imagined return
     # The rest of the previously chosen plan re-enters the search as a candidate that wins ties.
@@ -274,8 +275,7 @@ class PlannerConfig:
         if self.grounded_steps is not None and self.grounded_steps < 1:
             raise ValueError(f"grounded_steps must be None or >= 1, got {self.grounded_steps}")
         _coerce_enum(self, "partner_mode", PartnerMode)
-        if self.world_conditioning is not None:
-            _coerce_enum(self, "world_conditioning", WorldConditioning)
+        _coerce_enum(self, "world_conditioning", WorldConditioning)
         if self.frame_tiebreak and self.vote_tiebreak:
             raise ValueError("frame_tiebreak and vote_tiebreak are two rules for the same ties; pick one")
         _coerce_enum(self, "aggregate", Aggregate)

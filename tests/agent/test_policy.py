@@ -205,11 +205,11 @@ def test_world_conditioning_is_checked_and_reaches_the_world_model():
         with pytest.raises(Seen) as seen:
             imaginer.imagine(np.zeros((8, 5, 26)), plans, PartnerCondition.single(1), 1, seed=0)
         assert seen.value.args == ({"actions": 1.0, "partner": 1.0}, joint, [1, 1])
-    # Unset, it is eq. 3 offline and the cheaper joint condition in real time; set, it is kept.
-    assert PlannerConfig().world_conditioning is None
-    for runtime, planner, expected in ((RuntimeConfig(synchronous=True), {}, WorldConditioning.COMPOSED),
+    # The default is the joint condition in either runtime; a setting is kept as given.
+    assert PlannerConfig().world_conditioning is WorldConditioning.JOINT
+    for runtime, planner, expected in ((RuntimeConfig(synchronous=True), {}, WorldConditioning.JOINT),
                                        (RuntimeConfig(synchronous=False), {}, WorldConditioning.JOINT),
-                                       (RuntimeConfig(synchronous=False), {"world_conditioning": "composed"},
+                                       (RuntimeConfig(synchronous=True), {"world_conditioning": "composed"},
                                         WorldConditioning.COMPOSED)):
         agent = _tiny_agent(runtime=runtime, **planner)
         try:

@@ -74,7 +74,10 @@ def test_zsc_table_tiny(tmp_path, capsys, monkeypatch, workers):
                     "--workers", str(workers), "--json", str(out)])
     doc = json.loads(out.read_text())
     rows = {(r["method"], r["partner"]): r for r in doc["rows"]}
-    assert rows[("bc_train", "human_proxy")]["shipped"] and rows[("bc_train", "human_proxy")]["episodes"] == 2
+    bc = rows[("bc_train", "human_proxy")]
+    assert bc["shipped"] and bc["episodes"] == 2
+    assert len(bc["returns"]) == 2 and np.mean(bc["returns"]) == pytest.approx(bc["mean"])   # one per episode
+    assert bc["returns"][0] == bc["as_player_0"][0] and bc["returns"][1] == bc["as_player_1"][0]
     assert not rows[("proposer_only", "human_proxy")]["shipped"]          # never filled in
     assert rows[("proposer_only", "human_proxy")]["paper"] == 56.8
     assert "counter_circuit" in doc["proxy"] and len(doc["seeds"]) == 4
