@@ -125,8 +125,8 @@ METHODS: tuple[Method, ...] = (
     # successors, PlannerConfig.score_grounded), re-planning every 2 steps as when it was the
     # default; opt-in: --methods dizco_frames.
     Method("dizco_frames", "DiZCo with partner inference, each imagined future scored on its frames (Algorithm 1), "
-           "re-planning every 2 steps", "dizco", _dizco("infer", score_grounded=False, plan_steps=2,
-                                          world_conditioning="composed"), default=False),
+           "re-planning every 2 steps", "dizco",
+           _dizco("infer", score_grounded=False, plan_steps=2, world_conditioning="composed"), default=False),
     # The previous default, re-planning every 2 steps (PlannerConfig.plan_steps is 1 since): half
     # the planning; opt-in: --methods dizco_replan2.
     Method("dizco_replan2", "DiZCo with partner inference, re-planning every 2 steps", "dizco",
