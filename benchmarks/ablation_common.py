@@ -270,6 +270,12 @@ def hypotheses_for(layout: str, planner: PlannerConfig) -> tuple:
     return tuple(training_partners(layout)) if planner.partner_mode == "infer" else ()
 
 
+def hypotheses_without(hypotheses: tuple, partner: str) -> tuple:
+    """``hypotheses`` less the evaluation ``partner`` (leave-one-out): inference then meets a
+    training partner as it meets a stranger, with no hypothesis that is the partner itself."""
+    return tuple(h for h in hypotheses if h.name != partner)
+
+
 def header(name: str, args: argparse.Namespace, models: Models, argv: Sequence[str] | None) -> dict:
     """What every ablation JSON starts with: the command, seeds, counts and which models ran."""
     argv = list(sys.argv[1:] if argv is None else argv)

@@ -20,8 +20,8 @@ from tqdm import tqdm
 from dizco_agent.config import Aggregate, PartnerMode
 
 from .ablation_common import (HELD_OUT, PROPOSERS, WORLD_MODELS, Models, Variant, add_common, add_planner,
-                              check_engine_partner, fmt, hypotheses_for, new_figure, planner_from, play_cell,
-                              save_figure, training_partners)
+                              check_engine_partner, fmt, hypotheses_for, hypotheses_without, new_figure, planner_from,
+                              play_cell, save_figure, training_partners)
 
 PARTNER_MODES = tuple(m.value for m in PartnerMode)
 
@@ -278,6 +278,9 @@ def add_search_rule(p: argparse.ArgumentParser) -> None:
     p.add_argument("--world-models", nargs="+", default=list(WORLD_MODELS), choices=WORLD_MODELS,
                    help="engine = the true rules with a copy of the partner (training partners only)")
     p.add_argument("--no-proposer-alone", action="store_true", help="leave out the no-search reference row")
+    p.add_argument("--leave-partner-out", action="store_true",
+                   help="partner inference without the evaluation partner among its hypotheses (it meets a "
+                        "training partner as it would a stranger)")
 
 
 def run_search_rule(args: argparse.Namespace, models: Models) -> dict:
@@ -300,14 +303,15 @@ def run_search_rule(args: argparse.Namespace, models: Models) -> dict:
                           discount=rule.discount, pickup_shaping=rule.pickup_shaping,
                           value_steps=rule.value_steps, vote_tiebreak=rule.vote_tiebreak)
             jobs += [({"variant": row, "world_model": wm, "rule": name},
-                      Variant(cfg, hypotheses=hyps, world_model=wm, engine_partner=p if wm == "engine" else None), p)
+                      Variant(cfg, hypotheses=hypotheses_without(hyps, p) if args.leave_partner_out else hyps,
+                              world_model=wm, engine_partner=p if wm == "engine" else None), p)
                      for p in args.partners]
     if not args.no_proposer_alone:
         rows.append(PROPOSER_ALONE)
         jobs += [({"variant": PROPOSER_ALONE, "world_model": None, "rule": None},
                   Variant(base, proposer="proposer_only"), p) for p in args.partners]
     return {"planner": asdict(base), "partners": args.partners, "rules": args.rules,
-            "world_models": args.world_models, "variants": rows,
+            "world_models": args.world_models, "variants": rows, "leave_partner_out": args.leave_partner_out,
             "cells": run_cells(models, args, jobs, "search rule")}
 
 

@@ -42,6 +42,9 @@ def add_realtime(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fps", type=float, default=6.7, help="tick rate of the asynchronous agent's game loop")
     p.add_argument("--modes", nargs="+", default=list(MODES), choices=MODES)
     p.add_argument("--replan-threshold", type=int, default=RuntimeConfig().replan_threshold)
+    p.add_argument("--async-sampler-steps", type=int, default=RuntimeConfig().async_sampler_steps,
+                   help="sampler steps of the asynchronous modes' planner (default: the runtime's; "
+                        "the synchronous mode keeps --sampler-steps)")
 
 
 def play_episode(agent, partner, layout: str, steps: int, seed: int, agent_seat: int, period: float | None) -> dict:
@@ -84,7 +87,7 @@ def run_mode(models: Models, args: argparse.Namespace, mode: str, partner_name: 
     planner = planner_from(args, models)
     variant = Variant(planner, hypotheses=hypotheses_for(args.layout, planner))
     runtime = RuntimeConfig(synchronous=mode == "sync", replan_threshold=args.replan_threshold,
-                            lookahead=mode == "async_lookahead")
+                            lookahead=mode == "async_lookahead", async_sampler_steps=args.async_sampler_steps)
     period = None if mode == "sync" else 1.0 / args.fps
     episodes: list[list[dict]] = [[], []]
     for seat in (0, 1):

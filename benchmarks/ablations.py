@@ -39,7 +39,8 @@ PlannerConfig as a dict; not for world_model), and per command:
 - ``proposer``: ``partners``, ``proposers``, ``cells`` (knob ``proposer``: learned | go_to_onion |
   random | proposer_only; the first three with the same world model and search, the last alone).
 - ``search_rule``: ``partners`` (training partners: the engine world model copies them),
-  ``rules``, ``world_models``, ``variants`` (row labels), ``cells`` (knobs ``variant``,
+  ``rules``, ``world_models``, ``variants`` (row labels), ``leave_partner_out`` (partner
+  inference ran without the evaluation partner among its hypotheses), ``cells`` (knobs ``variant``,
   ``world_model``: learned | engine | null, ``rule``: paper | mean | mean_warm | grounded |
   grounded_mean | grounded_mean_warm | grounded_8 | grounded_16 | grounded_tiebreak |
   grounded_discount | grounded_pickups | grounded_value | grounded_value4 | grounded_vote | null; the null

@@ -65,6 +65,8 @@ class Variant:
 VARIANTS: tuple[Variant, ...] = (
     Variant("default", "the shipped planner's sampling (4 Euler steps, guidance 1.5, reward-to-go 80)"),
     Variant("euler8", "8 Euler steps", sampler=SamplerConfig(steps=8)),
+    Variant("euler3", "3 Euler steps (a cheaper real-time planner)", sampler=SamplerConfig(steps=3)),
+    Variant("euler2", "2 Euler steps (a cheaper real-time planner)", sampler=SamplerConfig(steps=2)),
     Variant("heun4", "4 Heun steps", sampler=SamplerConfig(solver="heun")),
     Variant("guidance1", "CFG weight 1.0 on the reward-to-go", guidance=1.0),
     Variant("guidance2.5", "CFG weight 2.5", guidance=2.5),

@@ -317,6 +317,26 @@ class RuntimeConfig:
     # plan's first steps. Without it, a plan made for tick t is played from t + latency: its
     # first steps are dropped and the rest assume an ego that did them, which it did not.
     lookahead: bool = True
+    # Asynchronous only: the planner's sampler takes this many steps (proposer and world model;
+    # None: PlannerConfig.sampler.steps, as offline). A plan lands about two ticks after the state
+    # it was made from (~260 ms in play on one thread with 4 steps, ~210 ms with 2), and with 2
+    # steps the proposer's first action is the data expert's more often (held-out windows,
+    # benchmarks.proposer_agreement: counter circuit 88.2% -> 91.2%, multi-strategy 87.4% ->
+    # 89.6%). But with bc_train in real time (real-time ablation, --sampler-steps 2, n = 8, the
+    # shipped row's seeds) counter circuit scored 37.5 +- 40.5 against 67.5 +- 34.6 with 4 steps,
+    # so None by the rule fixed before the run (2 if above the shipped real-time agent on both
+    # layouts; multi-strategy was not run). Offline, 2 steps: -17.5 +- 7.0 (CC), -8.8 +- 6.3 (MS).
+    async_sampler_steps: int | None = None
+
+    def __post_init__(self):
+        if self.async_sampler_steps is not None and self.async_sampler_steps < 1:
+            raise ValueError(f"async_sampler_steps must be None or >= 1, got {self.async_sampler_steps}")
+
+    def planner_for(self, planner: PlannerConfig) -> PlannerConfig:
+        """``planner`` as this runtime runs it: asynchronous, with ``async_sampler_steps`` applied."""
+        if self.synchronous or self.async_sampler_steps is None:
+            return planner
+        return replace(planner, sampler=replace(planner.sampler, steps=self.async_sampler_steps))
 
 
 def planner_and_runtime(overrides: dict[str, Any], extra: tuple[str, ...] = (),

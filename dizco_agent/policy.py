@@ -123,6 +123,7 @@ class DizcoPolicy(PolicyBase):
             raise ValueError("PlannerConfig.value_steps needs a value model (value_model=...)")
         if planner.partner_mode is PartnerMode.ORACLE and oracle_partner is None:
             raise ValueError("partner_mode 'oracle' needs oracle_partner (a training partner id)")
+        planner = runtime.planner_for(planner)
         self.layout = load_layout(layout)
         self.obs_shape = (self.layout.width, self.layout.height, 26)
         self.agent, self.horizon = agent, horizon

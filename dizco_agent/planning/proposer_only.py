@@ -58,6 +58,7 @@ class ProposerOnlyPolicy(PolicyBase):
             raise ValueError(f"unknown agent {agent!r}; agents are {', '.join(AGENTS)}")
         if not 1 <= planner.plan_steps <= planner.horizon:
             raise ValueError(f"plan_steps must be in [1, {planner.horizon}], got {planner.plan_steps}")
+        planner = runtime.planner_for(planner)
         self.layout = load_layout(layout)
         self.obs_shape = (self.layout.width, self.layout.height, 26)
         self.agent = agent

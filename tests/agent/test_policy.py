@@ -218,6 +218,36 @@ def test_world_conditioning_is_checked_and_reaches_the_world_model():
         finally:
             agent.close()
 
+def test_async_sampler_steps_apply_to_the_asynchronous_planner_only():
+    with pytest.raises(ValueError, match="async_sampler_steps must be None or >= 1, got 0"):
+        RuntimeConfig(async_sampler_steps=0)
+    planner = PlannerConfig()
+    assert RuntimeConfig(async_sampler_steps=None).planner_for(planner) is planner
+    assert RuntimeConfig(synchronous=True, async_sampler_steps=2).planner_for(planner) is planner
+    fast = RuntimeConfig(synchronous=False, async_sampler_steps=2).planner_for(planner)
+    assert fast.sampler.steps == 2 and fast.sampler.solver == planner.sampler.solver
+    assert fast == PlannerConfig(sampler=fast.sampler)       # nothing else changes
+    obs, _ = overcooked_v0.parallel_env(obs_type="lossless").reset(seed=0)
+    for runtime, expected in ((RuntimeConfig(synchronous=True, async_sampler_steps=2), 4),
+                              (RuntimeConfig(synchronous=False, async_sampler_steps=2), 2),
+                              (RuntimeConfig(synchronous=False, async_sampler_steps=None), 4)):
+        agent = _tiny_agent(runtime=runtime)
+        seen = []
+        for part in (agent.proposer.model, agent.imaginer.model):
+            real = part.sample
+
+            def spy(*args, _real=real, **kwargs):
+                seen.append(kwargs["sampler_cfg"].steps)
+                return _real(*args, **kwargs)
+            part.sample = spy
+        try:
+            agent.act(obs["player_0"])
+            agent.runtime.wait()
+            assert seen == [expected, expected]     # one proposer and one world-model sample
+        finally:
+            agent.close()
+
+
 def test_grounded_steps_must_be_positive_and_reach_the_search(monkeypatch):
     with pytest.raises(ValueError, match="grounded_steps must be None or >= 1, got 0"):
         PlannerConfig(grounded_steps=0)

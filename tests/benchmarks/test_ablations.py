@@ -105,6 +105,28 @@ def test_search_rule(tmp_path, capsys):
                         "--json", str(tmp_path / "x.json"), "--png", str(tmp_path / "x.png")])
 
 
+def test_search_rule_can_leave_the_partner_out_of_inference(tmp_path, capsys, monkeypatch):
+    import dizco_agent.planning.partner_inference as inference_module
+    seen = []
+    real = inference_module.PartnerInference
+
+    class Spy(real):
+        def __init__(self, layout, partners=None, cfg=inference_module.InferenceConfig()):
+            seen.append([e.name for e in partners])
+            super().__init__(layout, partners=partners, cfg=cfg)
+    monkeypatch.setattr(inference_module, "PartnerInference", Spy)
+    args = PLAY + ["--partners", "scripted_onion_first", "--rules", "grounded", "--world-models", "learned",
+                   "--no-proposer-alone", "--partner-mode", "infer"]
+    manifest = [e.name for e in ablation_common.training_partners("counter_circuit")]
+    assert "scripted_onion_first" in manifest
+    doc, _ = _run("search_rule", args, tmp_path, capsys)
+    assert doc["leave_partner_out"] is False and seen == [manifest] * 2             # one agent per seat
+    seen.clear()
+    doc, _ = _run("search_rule", args + ["--leave-partner-out"], tmp_path, capsys)
+    assert doc["leave_partner_out"] is True
+    assert seen == [[n for n in manifest if n != "scripted_onion_first"]] * 2
+
+
 def test_search_rule_variants_are_what_they_say():
     from dizco_agent.config import Aggregate
     from dizco_agent.planning.oracles import EngineImaginer
@@ -204,7 +226,8 @@ def test_world_model_needs_the_dataset(tmp_path, monkeypatch):
 
 
 def test_realtime(tmp_path, capsys):
-    doc, printed = _run("realtime", PLAY + ["--fps", "200", "--partner-mode", "unconditional"], tmp_path, capsys)
+    doc, printed = _run("realtime", PLAY + ["--fps", "200", "--partner-mode", "unconditional",
+                                            "--async-sampler-steps", "1"], tmp_path, capsys)
     rows = {r["mode"]: r for r in doc["rows"]}
     assert set(rows) == {"async", "async_lookahead", "sync"} and doc["fps"] == 200
     for r in rows.values():
@@ -213,6 +236,7 @@ def test_realtime(tmp_path, capsys):
     assert rows["sync"]["underruns"]["mean"] == 0 and rows["sync"]["stale_dropped"]["mean"] == 0
     assert rows["async"]["runtime"]["synchronous"] is False and rows["sync"]["fps"] is None
     assert rows["async_lookahead"]["runtime"]["lookahead"] is True and rows["async"]["runtime"]["lookahead"] is False
+    assert all(r["runtime"]["async_sampler_steps"] == 1 for r in rows.values())   # applied when asynchronous only
     assert "async @ 200 steps/s" in printed and "async_lookahead @ 200 steps/s" in printed
 
 
