@@ -209,6 +209,10 @@ class PlannerConfig:
     # so JOINT by the switch rule fixed before any proxy run, offline as in real time. The previous
     # offline default (eq. 3) is the zsc row dizco_composed.
     world_conditioning: WorldConditioning = WorldConditioning.JOINT
+    # With bc_train left out of inference's hypotheses (it is a training partner, which no held-out
+    # partner is; search-rule ablation --leave-partner-out, n = 16): counter circuit 88.8 inferred
+    # vs 90.0 unconditional, multi-strategy 81.2 vs 78.8. Unconditional was to become the default
+    # if above on both layouts (the rule fixed before the runs), so INFER stays.
     partner_mode: PartnerMode = PartnerMode.INFER
     aggregate: Aggregate = Aggregate.MAX   # rank candidates by their best or mean imagined return
     # The rest of the previously chosen plan re-enters the search as a candidate that wins ties.
