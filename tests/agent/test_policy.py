@@ -218,6 +218,7 @@ def test_world_conditioning_is_checked_and_reaches_the_world_model():
         finally:
             agent.close()
 
+
 def test_async_sampler_steps_apply_to_the_asynchronous_planner_only():
     with pytest.raises(ValueError, match="async_sampler_steps must be None or >= 1, got 0"):
         RuntimeConfig(async_sampler_steps=0)

@@ -236,7 +236,7 @@ def test_realtime(tmp_path, capsys):
     assert rows["sync"]["underruns"]["mean"] == 0 and rows["sync"]["stale_dropped"]["mean"] == 0
     assert rows["async"]["runtime"]["synchronous"] is False and rows["sync"]["fps"] is None
     assert rows["async_lookahead"]["runtime"]["lookahead"] is True and rows["async"]["runtime"]["lookahead"] is False
-    assert all(r["runtime"]["async_sampler_steps"] == 1 for r in rows.values())   # applied when asynchronous only
+    assert all(r["runtime"]["async_sampler_steps"] == 1 for r in rows.values())   # recorded; sync ignores it
     assert "async @ 200 steps/s" in printed and "async_lookahead @ 200 steps/s" in printed
 
 
