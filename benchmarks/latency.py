@@ -57,7 +57,7 @@ def _models(layout: str, shipped: bool):
     return WorldModel(WorldModelConfig(layout=layout)).eval(), ActionProposer(ProposerConfig(layout=layout)).eval()
 
 
-def measure(layout: str, repeats: int, seed: int = 0) -> dict:
+def measure(layout: str, repeats: int, seed: int = 0, world_sampler_steps: int | None = None) -> dict:
     shipped = (CHECKPOINTS / layout / "world_model.json").exists()
     world, proposer = _models(layout, shipped)
     env = overcooked_v0.parallel_env(layout=layout)
@@ -67,7 +67,8 @@ def measure(layout: str, repeats: int, seed: int = 0) -> dict:
     for c in CONFIGS:
         # A fixed training-partner id costs the world model what an inferred mix does (one id per row).
         cfg = replace(PlannerConfig(), num_candidates=c.num_candidates, sims_per_candidate=c.sims,
-                      partner_mode="oracle" if c.partner else "unconditional", world_conditioning=c.conditioning)
+                      partner_mode="oracle" if c.partner else "unconditional", world_conditioning=c.conditioning,
+                      world_sampler_steps=world_sampler_steps)
         # Synchronous, so that no plan of the agent's own runs beside the one being timed.
         agent = DizcoPolicy(layout, world, proposer, cfg, RuntimeConfig(synchronous=True),
                             oracle_partner=0 if c.partner else None)
@@ -88,7 +89,7 @@ def measure(layout: str, repeats: int, seed: int = 0) -> dict:
                      "partner_condition": c.partner, "world_conditioning": c.conditioning.value,
                      "median_ms": float(np.median(times)),
                      "p95_ms": float(np.percentile(times, 95)), "repeats": repeats,
-                     "sampler_steps": cfg.sampler.steps})
+                     "sampler_steps": cfg.sampler.steps, "world_sampler_steps": cfg.world_sampler.steps})
     params = {"world_model": sum(p.numel() for p in world.parameters()),
               "proposer": sum(p.numel() for p in proposer.parameters())}
     return {"layout": layout, "shipped_models": shipped, "parameters": params,
@@ -100,10 +101,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--layout", default="counter_circuit")
     parser.add_argument("--repeats", type=int, default=20)
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--world-sampler-steps", type=int, default=PlannerConfig().world_sampler_steps,
+                        help="the world model's sampler steps (default: the planner's)")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
-    result = measure(args.layout, args.repeats)
+    result = measure(args.layout, args.repeats, world_sampler_steps=args.world_sampler_steps)
     print(f"layout {result['layout']}, torch threads {result['torch_threads']}, "
           f"{'shipped' if result['shipped_models'] else 'untrained (shipped config)'} models, "
           f"parameters {result['parameters']}")

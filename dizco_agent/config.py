@@ -265,6 +265,13 @@ class PlannerConfig:
     # (grounded_value4) 90.0 / 82.5; so off (the opt-in zsc row dizco_value has k = 8).
     value_steps: int | None = None
     sampler: SamplerConfig = field(default_factory=SamplerConfig)
+    # The world model's sampler steps (None: sampler.steps, the proposer's), in both runtimes. The
+    # world model samples as a one-shot regressor: on the held-out windows of its data one step is
+    # as accurate as four (world-model ablation --sampler-steps: mismatching cells at step 1 3.73
+    # vs 3.66 on counter circuit, 4.29 vs 4.39 on multi-strategy; at step 32 12.05 vs 11.75 and
+    # 10.08 vs 10.03; a replaced first action followed 36.3% vs 35.0% and 20.0% vs 19.1%), for a
+    # quarter of its denoiser calls.
+    world_sampler_steps: int | None = None
     device: str = "auto"               # "auto" picks CUDA when present
     seed: int = 0
 
@@ -278,11 +285,21 @@ class PlannerConfig:
                              f"grounded_steps={self.grounded_steps}")
         if self.grounded_steps is not None and self.grounded_steps < 1:
             raise ValueError(f"grounded_steps must be None or >= 1, got {self.grounded_steps}")
+        if self.world_sampler_steps is not None and self.world_sampler_steps < 1:
+            raise ValueError(f"world_sampler_steps must be None or >= 1, got {self.world_sampler_steps}")
         _coerce_enum(self, "partner_mode", PartnerMode)
         _coerce_enum(self, "world_conditioning", WorldConditioning)
         if self.frame_tiebreak and self.vote_tiebreak:
             raise ValueError("frame_tiebreak and vote_tiebreak are two rules for the same ties; pick one")
         _coerce_enum(self, "aggregate", Aggregate)
+
+
+    @property
+    def world_sampler(self) -> SamplerConfig:
+        """The world model's sampler: ``sampler`` with ``world_sampler_steps`` when set."""
+        if self.world_sampler_steps is None:
+            return self.sampler
+        return replace(self.sampler, steps=self.world_sampler_steps)
 
 
 def _coerce_enum(cfg: Any, name: str, enum: type[Enum]) -> None:

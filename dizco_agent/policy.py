@@ -99,7 +99,7 @@ class LearnedImaginer:
         if partner.ids:
             guidance["partner"] = self.cfg.world_guidance
         g = torch.Generator(device=self.model.device).manual_seed(seed)
-        x = self.model.sample(states, actions, ids, sampler_cfg=self.cfg.sampler, guidance=guidance, generator=g,
+        x = self.model.sample(states, actions, ids, sampler_cfg=self.cfg.world_sampler, guidance=guidance, generator=g,
                               joint=self.cfg.world_conditioning is WorldConditioning.JOINT)
         planes = self.model.decode_planes(x).cpu().numpy()           # (B, H, W, Hg, 26)
         return dynamic_planes(planes).reshape(i_n, sims, *planes.shape[1:2], 20, *planes.shape[2:4])

@@ -249,6 +249,38 @@ def test_async_sampler_steps_apply_to_the_asynchronous_planner_only():
             agent.close()
 
 
+def test_world_sampler_steps_apply_to_the_world_model_only_in_both_runtimes():
+    with pytest.raises(ValueError, match="world_sampler_steps must be None or >= 1, got 0"):
+        PlannerConfig(world_sampler_steps=0)
+    default = PlannerConfig()
+    assert default.world_sampler is default.sampler                           # unset: the proposer's
+    one = PlannerConfig(world_sampler_steps=1)
+    assert one.world_sampler.steps == 1 and one.sampler.steps == 4
+    assert one.world_sampler.solver == one.sampler.solver
+    obs, _ = overcooked_v0.parallel_env(obs_type="lossless").reset(seed=0)
+    for runtime, planner, expected in ((RuntimeConfig(synchronous=True), {"world_sampler_steps": 1}, [4, 1]),
+                                       (RuntimeConfig(synchronous=False), {"world_sampler_steps": 1}, [4, 1]),
+                                       # the asynchronous sampler steps reach the proposer, not a set world model
+                                       (RuntimeConfig(synchronous=False, async_sampler_steps=2),
+                                        {"world_sampler_steps": 1}, [2, 1]),
+                                       (RuntimeConfig(synchronous=True), {}, [4, 4])):
+        agent = _tiny_agent(runtime=runtime, **planner)
+        seen = []
+        for part in (agent.proposer.model, agent.imaginer.model):
+            real = part.sample
+
+            def spy(*args, _real=real, **kwargs):
+                seen.append(kwargs["sampler_cfg"].steps)
+                return _real(*args, **kwargs)
+            part.sample = spy
+        try:
+            agent.act(obs["player_0"])
+            agent.runtime.wait()
+            assert seen == expected                  # [proposer, world model]
+        finally:
+            agent.close()
+
+
 def test_grounded_steps_must_be_positive_and_reach_the_search(monkeypatch):
     with pytest.raises(ValueError, match="grounded_steps must be None or >= 1, got 0"):
         PlannerConfig(grounded_steps=0)

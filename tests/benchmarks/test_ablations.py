@@ -227,7 +227,8 @@ def test_world_model_needs_the_dataset(tmp_path, monkeypatch):
 
 def test_realtime(tmp_path, capsys):
     doc, printed = _run("realtime", PLAY + ["--fps", "200", "--partner-mode", "unconditional",
-                                            "--async-sampler-steps", "1"], tmp_path, capsys)
+                                            "--async-sampler-steps", "1", "--world-sampler-steps", "3"],
+                          tmp_path, capsys)
     rows = {r["mode"]: r for r in doc["rows"]}
     assert set(rows) == {"async", "async_lookahead", "sync"} and doc["fps"] == 200
     for r in rows.values():
@@ -237,6 +238,7 @@ def test_realtime(tmp_path, capsys):
     assert rows["async"]["runtime"]["synchronous"] is False and rows["sync"]["fps"] is None
     assert rows["async_lookahead"]["runtime"]["lookahead"] is True and rows["async"]["runtime"]["lookahead"] is False
     assert all(r["runtime"]["async_sampler_steps"] == 1 for r in rows.values())   # recorded; sync ignores it
+    assert doc["planner"]["world_sampler_steps"] == 3 and doc["planner"]["sampler"]["steps"] == 2
     assert "async @ 200 steps/s" in printed and "async_lookahead @ 200 steps/s" in printed
 
 

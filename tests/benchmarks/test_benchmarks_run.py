@@ -62,6 +62,7 @@ def test_latency_tiny(tmp_path):
     assert [(r["partner_condition"], r["world_conditioning"]) for r in rows[2:]] == [(True, "composed"),
                                                                                    (True, "joint")]
     assert all(r["median_ms"] > 0 and r["p95_ms"] >= r["median_ms"] for r in rows)
+    assert all(r["sampler_steps"] == r["world_sampler_steps"] == 4 for r in rows)   # unset: the proposer's
 
 
 @pytest.mark.parametrize("workers", [1, 2])
