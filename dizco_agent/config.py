@@ -161,7 +161,10 @@ class PlannerConfig:
     Ours differ from the paper's where a comment says why (H_plan, reward_to_go, grounding_margin)."""
 
     num_candidates: int = 5            # I
-    sims_per_candidate: int = 2        # J
+    # J. With bc_train, J = 1 (search-rule ablation --sims 1, n = 16): counter circuit 95.0 vs 93.8
+    # (paired +1.2 +- 2.9), multi-strategy 86.2 vs 91.2 (-5.0 +- 9.6); in real time (n = 8) 52.5 vs
+    # 67.5 and 25.0 vs 35.0, so 2 in both runtimes by the rules fixed before the runs.
+    sims_per_candidate: int = 2
     horizon: int = 32                  # H_fixed
     # H_plan <= H_fixed: actions executed from the best plan before re-planning. The paper's 8 plays
     # a quarter of a second open-loop; our proposer's sequences drift from the partner within a few
@@ -270,7 +273,12 @@ class PlannerConfig:
     # as accurate as four (world-model ablation --sampler-steps: mismatching cells at step 1 3.73
     # vs 3.66 on counter circuit, 4.29 vs 4.39 on multi-strategy; at step 32 12.05 vs 11.75 and
     # 10.08 vs 10.03; a replaced first action followed 36.3% vs 35.0% and 20.0% vs 19.1%), for a
-    # quarter of its denoiser calls.
+    # quarter of its denoiser calls (latency benchmark, a real-time plan with a partner condition:
+    # 202 -> 135 ms median on counter circuit, 142 -> 120 on multi-strategy). But with bc_train
+    # (search-rule ablation --world-sampler-steps 1, n = 16, the default's seeds): counter circuit
+    # 96.2 vs 93.8 (paired +2.5 +- 2.5), multi-strategy 76.2 vs 91.2 (-15.0 +- 7.6). It was to
+    # enter the real-time agent if within one paired standard error on both layouts (and then
+    # better in real time), offline if above on both: neither.
     world_sampler_steps: int | None = None
     device: str = "auto"               # "auto" picks CUDA when present
     seed: int = 0
