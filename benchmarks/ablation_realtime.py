@@ -13,6 +13,11 @@ their rate, stale planned steps dropped (ticks that passed while a plan ran), pl
 episode, planner latency (median / p95 over all plans), late ticks (the loop itself overran
 its period, e.g. the partner's network and the planner thread competing for the CPU) and
 the achieved steps/s. Both seats, ``--episodes`` each, seeds fixed.
+
+``--simulated-latency K`` plays the asynchronous modes on a virtual clock instead
+(``RuntimeConfig.simulated_latency``): every plan lands exactly K ticks after it started and the
+loop waits for it, so the games are reproducible from their seeds, independent of the machine's
+load, and can run beside other jobs (K = 2 is how late a plan lands in real time here).
 """
 from __future__ import annotations
 
@@ -45,6 +50,9 @@ def add_realtime(p: argparse.ArgumentParser) -> None:
     p.add_argument("--async-sampler-steps", type=int, default=RuntimeConfig().async_sampler_steps,
                    help="sampler steps of the asynchronous modes' planner (default: the runtime's; "
                         "the synchronous mode keeps --sampler-steps)")
+    p.add_argument("--simulated-latency", type=int, default=None, metavar="K",
+                   help="play the asynchronous modes on a virtual clock: each plan lands exactly K ticks "
+                        "after it started (reproducible; no wall clock)")
 
 
 def play_episode(agent, partner, layout: str, steps: int, seed: int, agent_seat: int, period: float | None) -> dict:
@@ -87,8 +95,10 @@ def run_mode(models: Models, args: argparse.Namespace, mode: str, partner_name: 
     planner = planner_from(args, models)
     variant = Variant(planner, hypotheses=hypotheses_for(args.layout, planner))
     runtime = RuntimeConfig(synchronous=mode == "sync", replan_threshold=args.replan_threshold,
-                            lookahead=mode == "async_lookahead", async_sampler_steps=args.async_sampler_steps)
-    period = None if mode == "sync" else 1.0 / args.fps
+                            lookahead=mode == "async_lookahead", async_sampler_steps=args.async_sampler_steps,
+                            simulated_latency=None if mode == "sync" else args.simulated_latency)
+    virtual = runtime.simulated_latency is not None
+    period = None if mode == "sync" or virtual else 1.0 / args.fps
     episodes: list[list[dict]] = [[], []]
     for seat in (0, 1):
         agent = build_agent(models, args.layout, variant, args.steps, args.seed + 2 * seat,
@@ -106,7 +116,7 @@ def run_mode(models: Models, args: argparse.Namespace, mode: str, partner_name: 
     ticks = np.concatenate([np.asarray(e["tick_ms"], float) for e in flat])
     def per(key):
         return summarize([e[key] for e in flat])
-    return {"mode": mode, "partner": partner_name, "fps": None if mode == "sync" else args.fps,
+    return {"mode": mode, "partner": partner_name, "fps": None if mode == "sync" or virtual else args.fps,
             "runtime": asdict(runtime), **summarize([e["return"] for e in flat]),
             "returns": [e["return"] for e in flat],
             "as_player_0": summarize([e["return"] for e in episodes[0]]),
@@ -126,8 +136,11 @@ def run_mode(models: Models, args: argparse.Namespace, mode: str, partner_name: 
 def run_realtime(args: argparse.Namespace, models: Models) -> dict:
     if args.fps <= 0:
         raise SystemExit("error: --fps must be positive")
+    if args.simulated_latency is not None and args.simulated_latency < 1:
+        raise SystemExit(f"error: --simulated-latency must be >= 1 ticks, got {args.simulated_latency}")
     rows = [run_mode(models, args, m, p) for p in args.partners for m in args.modes]
-    return {"planner": asdict(planner_from(args, models)), "fps": args.fps, "partners": args.partners,
+    return {"planner": asdict(planner_from(args, models)), "fps": args.fps,
+            "simulated_latency": args.simulated_latency, "partners": args.partners,
             "modes": args.modes, "rows": rows}
 
 
@@ -140,7 +153,12 @@ def markdown_realtime(result: dict) -> str:
              "| plans / episode | planner ms (median / p95) | late ticks / episode | steps/s |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for r in result["rows"]:
-        mode = "sync (ticks wait)" if r["mode"] == "sync" else f"{r['mode']} @ {r['fps']:g} steps/s"
+        if r["mode"] == "sync":
+            mode = "sync (ticks wait)"
+        elif r["runtime"]["simulated_latency"] is not None:
+            mode = f"{r['mode']} @ virtual clock, plans land {r['runtime']['simulated_latency']} ticks late"
+        else:
+            mode = f"{r['mode']} @ {r['fps']:g} steps/s"
         lines.append(f"| {mode} | {r['partner']} | {r['mean']:.1f} ± {r['std']:.1f} (n={r['episodes']}) "
                      f"| {r['underruns']['mean']:.1f} ± {r['underruns']['std']:.1f} | {r['underrun_rate']:.3f} "
                      f"| {r['stale_dropped']['mean']:.1f} | {r['plans']['mean']:.1f} "
@@ -162,7 +180,9 @@ def plot_realtime(result: dict, png: Path) -> None:
         axes[1].text(xi, r["underrun_rate"], f"p95 {_ms(r['latency_ms']['p95'])} ms", ha="center", va="bottom",
                      fontsize=7)
     axes[1].set_ylabel("underrun rate (empty-queue ticks / ticks)")
-    axes[1].set_title(f"async ticks at {result['fps']:g} steps/s; sync ticks wait", fontsize=9)
+    clock = (f"plans land {result['simulated_latency']} ticks late (virtual clock)"
+             if result.get("simulated_latency") else f"at {result['fps']:g} steps/s")
+    axes[1].set_title(f"async ticks {clock}; sync ticks wait", fontsize=9)
     for ax in axes:
         ax.set_xticks(x, labels, fontsize=7)
     save_figure(plt, fig, png, result)

@@ -356,10 +356,26 @@ class RuntimeConfig:
     # so None by the rule fixed before the run (2 if above the shipped real-time agent on both
     # layouts; multi-strategy was not run). Offline, 2 steps: -17.5 +- 7.0 (CC), -8.8 +- 6.3 (MS).
     async_sampler_steps: int | None = None
+    # Asynchronous semantics on a virtual clock (evaluation only, never live play): each plan is
+    # made in the caller's thread and lands exactly this many ticks after it started, as a plan of
+    # that latency lands in real time. The game waits for it, so a game is reproducible from its
+    # seeds and does not depend on the machine's speed or load: real-time variants can then be
+    # compared on many paired episodes, run side by side, where a wall-clock run needs an idle
+    # machine and its n = 8 has a standard error of ~14. None: plans run in a background thread.
+    simulated_latency: int | None = None
 
     def __post_init__(self):
         if self.async_sampler_steps is not None and self.async_sampler_steps < 1:
             raise ValueError(f"async_sampler_steps must be None or >= 1, got {self.async_sampler_steps}")
+        if self.simulated_latency is not None and (self.simulated_latency < 1 or self.synchronous):
+            raise ValueError(f"simulated_latency must be None or >= 1 ticks, and the runtime asynchronous; got "
+                             f"simulated_latency={self.simulated_latency}, synchronous={self.synchronous}")
+
+    @property
+    def threaded(self) -> bool:
+        """Whether plans (and partner inference) run in threads of their own: asynchronous on the
+        wall clock. Synchronous and virtual-clock runtimes compute in the caller's thread."""
+        return not self.synchronous and self.simulated_latency is None
 
     def planner_for(self, planner: PlannerConfig) -> PlannerConfig:
         """``planner`` as this runtime runs it: asynchronous, with ``async_sampler_steps`` applied."""

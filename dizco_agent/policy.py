@@ -135,9 +135,9 @@ class DizcoPolicy(PolicyBase):
         self.inverse = InverseDynamics(self.layout, horizon, margin=planner.grounding_margin)
         self.partner_inference = partner_inference
         # Asynchronous: the partner's steps are scored in a thread of their own, off the planner's
-        # path; synchronous: in the planner's call, so that an offline game is reproducible.
+        # path; synchronous or on a virtual clock: in the planner's call, so that a game is reproducible.
         self._background = None
-        if partner_inference is not None and not runtime.synchronous:
+        if partner_inference is not None and runtime.threaded:
             from .planning.partner_inference import BackgroundInference
             self._background = BackgroundInference(partner_inference)
         self.oracle_partner = oracle_partner

@@ -11,6 +11,12 @@ acting from the queue / fallback. ``synchronous=True`` plans in the caller's thr
 dropped); there a failing planner raises, since an evaluation that silently plays the
 fallback for the rest of the game measures nothing.
 
+``simulated_latency=k`` keeps the asynchronous semantics on a virtual clock: a plan is made in
+the caller's thread when one would start and lands, with the same staleness and look-ahead
+rules, exactly k ticks later (at the start of the tick k after the one it started at). A game
+is then reproducible and independent of the machine's speed; a failing planner raises, as
+synchronously.
+
 With ``lookahead``, and a planner that takes a ``committed`` argument (others are called as
 before), the planner is called as ``planner(observation, committed)``: ``committed``
 are the queued actions expected to play while it runs (as many as the recent plans took ticks),
@@ -87,6 +93,7 @@ class AgentRuntime:
         self._thread: threading.Thread | None = None
         self._closed = False
         self._recent_elapsed: deque[int] = deque([1], maxlen=5)   # ticks per plan (lookahead)
+        self._pending: tuple | None = None   # virtual clock: (plan, started, committed, latency ms)
         # Only asynchronous plans land late, and only a planner taking ``committed`` can use it.
         self.lookahead = config.lookahead and not config.synchronous and _takes_committed(planner)
 
@@ -96,6 +103,8 @@ class AgentRuntime:
         if self.config.synchronous:
             if not len(self.queue):   # offline: execute the whole plan, then plan afresh
                 self._plan(observation, self._tick)
+        elif self.config.simulated_latency is not None:
+            self._virtual_tick(observation)
         else:
             with self._lock:
                 need = len(self.queue) < self.config.replan_threshold and not self.planning
@@ -112,18 +121,36 @@ class AgentRuntime:
 
     @property
     def planning(self) -> bool:
-        return self._thread is not None and self._thread.is_alive()
+        return (self._thread is not None and self._thread.is_alive()) or self._pending is not None
+
+    def _virtual_tick(self, observation: Any) -> None:
+        """Virtual clock: land the pending plan once its latency has passed, then start the next
+        one if the queue needs it (made now, landing ``simulated_latency`` ticks later)."""
+        if self._pending is not None and self._tick - self._pending[1] >= self.config.simulated_latency:
+            plan, started, committed, latency = self._pending
+            self._pending = None
+            with self._lock:
+                self._land(plan, started, committed, latency)
+        if self._pending is None and len(self.queue) < self.config.replan_threshold and not self._closed:
+            committed = self._committed()
+            t0 = time.perf_counter()
+            plan = list(self.planner(observation) if committed is None else self.planner(observation, committed))
+            self._pending = (plan, self._tick, committed, (time.perf_counter() - t0) * 1000)
+
+    def _committed(self) -> list[int] | None:
+        """The queued actions expected to play while a plan runs (lookahead), else None."""
+        if not self.lookahead:
+            return None
+        expect = int(np.median(self._recent_elapsed))
+        with self._lock:
+            return self.queue.peek()[:expect]
 
     # -- the planning loop --------------------------------------------------------------------
     def _start(self, observation: Any) -> None:
         if self._closed:
             return
         started = self._tick
-        committed = None
-        if self.lookahead:
-            expect = int(np.median(self._recent_elapsed))
-            with self._lock:
-                committed = self.queue.peek()[:expect]
+        committed = self._committed()
         self._thread = threading.Thread(target=self._plan, args=(observation, started, committed), daemon=True)
         self._thread.start()
 
@@ -139,17 +166,21 @@ class AgentRuntime:
             return
         latency = (time.perf_counter() - t0) * 1000
         with self._lock:
-            elapsed = self._tick - started   # ticks that passed while planning: those steps are gone
-            self.stats.plans += 1
-            self.stats.latencies_ms.append(latency)
-            if committed is None:
-                self.stats.stale_dropped += min(elapsed, len(plan))
-                self.queue.replace(plan[elapsed:])
-            else:                            # the plan starts after the committed actions
-                self._recent_elapsed.append(elapsed)
-                late = max(0, elapsed - len(committed))
-                self.stats.stale_dropped += min(late, len(plan))
-                self.queue.replace(self.queue.peek()[: max(0, len(committed) - elapsed)] + plan[late:])
+            self._land(plan, started, committed, latency)
+
+    def _land(self, plan: list[int], started: int, committed: list[int] | None, latency: float) -> None:
+        """A finished plan replaces the queue (the caller holds the lock)."""
+        elapsed = self._tick - started   # ticks that passed while planning: those steps are gone
+        self.stats.plans += 1
+        self.stats.latencies_ms.append(latency)
+        if committed is None:
+            self.stats.stale_dropped += min(elapsed, len(plan))
+            self.queue.replace(plan[elapsed:])
+        else:                            # the plan starts after the committed actions
+            self._recent_elapsed.append(elapsed)
+            late = max(0, elapsed - len(committed))
+            self.stats.stale_dropped += min(late, len(plan))
+            self.queue.replace(self.queue.peek()[: max(0, len(committed) - elapsed)] + plan[late:])
 
     def planned(self) -> list[int]:
         """The actions queued now (what the agent intends to do next)."""
@@ -157,7 +188,8 @@ class AgentRuntime:
             return self.queue.peek()
 
     def wait(self, timeout: float | None = None) -> None:
-        """Block until the plan in flight (if any) lands: for tests and clean shutdown."""
+        """Block until the plan in flight (if any) lands: for tests and clean shutdown. On the
+        virtual clock a pending plan is already made; it lands only when its ticks have passed."""
         if self._thread is not None:
             self._thread.join(timeout)
 
@@ -166,6 +198,7 @@ class AgentRuntime:
         with self._lock:
             self.queue.clear()
             self._tick = 0
+            self._pending = None
         self.stats = RuntimeStats()
 
     def close(self) -> None:

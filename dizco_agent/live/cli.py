@@ -39,6 +39,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="an agent call longer than this is counted as a slow tick")
     p.add_argument("--async-partner", action="store_true",
                    help="run an ordinary policy behind the asynchronous action queue too")
+    # One thread: the agent's planner shares the CPU with its partner-inference thread and the
+    # game loop, and torch's default (a thread per core) slowed the real-time agent's plans from
+    # ~260-280 to ~400-475 ms median on 2 cores (real-time ablation with bc_train, n = 8: 67.5 vs
+    # 35.0 on counter circuit, 35.0 vs 15.0 on multi-strategy, --threads 1 vs 2).
+    p.add_argument("--threads", type=int, default=1, help="torch CPU threads of the agents (default 1)")
     return p
 
 
@@ -79,6 +84,11 @@ def _is_loopback(host: str) -> bool:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.threads < 1:
+        print(f"dizco play: --threads must be >= 1, got {args.threads}", file=sys.stderr)
+        return 2
+    import torch
+    torch.set_num_threads(args.threads)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     try:
         if args.list_partners:

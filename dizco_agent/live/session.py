@@ -96,6 +96,9 @@ class RuntimeSeat:
         if runtime.config.synchronous:
             raise ValueError("live play needs an asynchronous AgentRuntime (RuntimeConfig.synchronous=False): "
                              "a synchronous one plans inside the tick and would stall the game")
+        if runtime.config.simulated_latency is not None:
+            raise ValueError("live play needs the wall clock (RuntimeConfig.simulated_latency=None): "
+                             "a virtual-clock runtime plans inside the tick and would stall the game")
         self.runtime, self.owner = runtime, owner
         self.name = name or str(getattr(owner, "name", "planner"))
         self.obs_type = ObsType.parse(obs_type or getattr(owner, "obs_type", ObsType.LOSSLESS))

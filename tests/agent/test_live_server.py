@@ -236,6 +236,20 @@ def test_cli_builds_the_server_from_its_flags(monkeypatch):
     assert (cfg.game.fps, cfg.game.horizon, cfg.game.human_seat, cfg.partner) == (10, 50, "player_1", "scripted_lazy")
 
 
+def test_cli_plays_on_one_torch_thread_unless_told(monkeypatch, capsys):
+    import torch
+    monkeypatch.setattr(cli, "_serve", lambda app, host, port: asyncio.sleep(0))
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        assert cli.main(["--partner", "scripted_lazy"]) == 0 and torch.get_num_threads() == 1
+        assert cli.main(["--partner", "scripted_lazy", "--threads", "2"]) == 0 and torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
+    assert cli.main(["--partner", "scripted_lazy", "--threads", "0"]) == 2
+    assert "--threads must be >= 1, got 0" in capsys.readouterr().err
+
+
 def test_cli_prints_the_address_and_serves_the_page():
     proc = subprocess.Popen([sys.executable, "-m", "dizco_agent.live", "--partner", "scripted_lazy"],
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)

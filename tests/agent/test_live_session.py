@@ -84,6 +84,8 @@ def test_seats_are_chosen_by_what_the_agent_exposes():
     assert isinstance(make_seat(Const(1), async_policy=True), RuntimeSeat)
     with pytest.raises(ValueError, match="asynchronous"):
         make_seat(AgentRuntime(lambda obs: [1], RuntimeConfig(synchronous=True)))
+    with pytest.raises(ValueError, match="wall clock"):
+        make_seat(AgentRuntime(lambda obs: [1], RuntimeConfig(simulated_latency=2)))
 
 
 def test_async_policy_plays_its_action_one_tick_late():

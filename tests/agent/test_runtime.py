@@ -125,3 +125,54 @@ def test_lookahead_plans_after_the_committed_actions_and_keeps_them():
     release.set()
     plain.wait(2)
     assert plain.planned() == [12] and plain.stats.stale_dropped == 2
+
+
+def test_virtual_clock_lands_each_plan_exactly_k_ticks_late_in_the_callers_thread():
+    with pytest.raises(ValueError, match="simulated_latency must be None or >= 1"):
+        RuntimeConfig(simulated_latency=0)
+    with pytest.raises(ValueError, match="synchronous=True"):
+        RuntimeConfig(simulated_latency=2, synchronous=True)
+    assert RuntimeConfig().threaded and not RuntimeConfig(simulated_latency=2).threaded
+    assert not RuntimeConfig(synchronous=True).threaded
+    threads = []
+
+    def plain(obs):
+        threads.append(threading.current_thread())
+        return list(range(10))
+
+    rt = AgentRuntime(plain, RuntimeConfig(replan_threshold=2, simulated_latency=2, fallback_action=4,
+                                           lookahead=False))
+    # ticks 0 and 1 fall back while the plan of tick 0 is "running"; it lands at tick 2, its first
+    # two steps stale, as a plan two ticks late lands on the wall clock.
+    assert [rt.act(None) for _ in range(5)] == [4, 4, 2, 3, 4]
+    assert rt.stats.underruns == 2 and rt.stats.stale_dropped == 2 and rt.stats.plans == 1
+    assert threads == [threading.main_thread()]
+
+    calls = []
+
+    def planner(obs, committed=None):
+        calls.append((obs, committed))
+        return [0, 0, 0, 0, 0] if len(calls) == 1 else [10, 11, 12, 13, 14, 15]
+
+    rt = AgentRuntime(planner, RuntimeConfig(replan_threshold=5, simulated_latency=2, fallback_action=4))
+    played = [rt.act(f"s{t}") for t in range(6)]
+    # plan 1 (tick 0, nothing committed) lands at tick 2 less its 2 stale steps; plan 2 starts
+    # there with one committed action (the median of the ticks recent plans took, 1 and 2) and
+    # lands at tick 4, where that action covers one of its 2 ticks and one step is dropped.
+    assert calls[:2] == [("s0", []), ("s2", [0])]
+    assert played == [4, 4, 0, 0, 11, 12] and rt.stats.stale_dropped == 3
+    # at tick 5 the queue is low again: plan 3 commits 2 actions (the median of 1, 2, 2 ticks)
+    assert calls[2:] == [("s5", [12, 13])]
+    # the same inputs give the same game: nothing depends on the machine's speed
+    calls.clear()
+    again = AgentRuntime(planner, RuntimeConfig(replan_threshold=5, simulated_latency=2, fallback_action=4))
+    assert [again.act(f"s{t}") for t in range(6)] == played
+
+
+def test_virtual_clock_planner_errors_raise():
+    def planner(obs):
+        raise RuntimeError("world model exploded")
+
+    rt = AgentRuntime(planner, RuntimeConfig(simulated_latency=1))
+    with pytest.raises(RuntimeError, match="world model exploded"):
+        rt.act(None)

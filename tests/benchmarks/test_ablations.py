@@ -242,6 +242,25 @@ def test_realtime(tmp_path, capsys):
     assert "async @ 200 steps/s" in printed and "async_lookahead @ 200 steps/s" in printed
 
 
+def test_realtime_on_a_virtual_clock_is_reproducible(tmp_path, capsys):
+    args = PLAY + ["--partner-mode", "unconditional", "--modes", "async_lookahead", "--simulated-latency", "2"]
+    runs = []
+    for k in range(2):
+        (tmp_path / str(k)).mkdir()
+        doc, printed = _run("realtime", args, tmp_path / str(k), capsys)
+        runs.append(doc["rows"][0])
+    row = runs[0]
+    assert doc["simulated_latency"] == 2 and row["runtime"]["simulated_latency"] == 2 and row["fps"] is None
+    assert "virtual clock, plans land 2 ticks late" in printed
+    # every plan lands 2 ticks after it started, so at least the first plan's ticks fall back
+    assert row["underruns"]["mean"] >= 2 and row["plans"]["mean"] >= 1 and row["planner_errors"] == 0
+    same = ("returns", "underruns", "stale_dropped", "plans")
+    assert [runs[0][k] for k in same] == [runs[1][k] for k in same]
+    with pytest.raises(SystemExit, match="--simulated-latency must be >= 1"):
+        ablations.main(["realtime", *PLAY, "--simulated-latency", "0", "--json", str(tmp_path / "x.json"),
+                        "--png", str(tmp_path / "x.png")])
+
+
 def test_missing_models_name_the_training_command(tmp_path, monkeypatch):
     monkeypatch.setattr(ablation_common, "CHECKPOINTS", tmp_path)
     with pytest.raises(SystemExit, match="dizco_agent.train_models --layout counter_circuit --model world_model"):
