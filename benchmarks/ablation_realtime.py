@@ -156,7 +156,8 @@ def markdown_realtime(result: dict) -> str:
         if r["mode"] == "sync":
             mode = "sync (ticks wait)"
         elif r["runtime"]["simulated_latency"] is not None:
-            mode = f"{r['mode']} @ virtual clock, plans land {r['runtime']['simulated_latency']} ticks late"
+            k = r["runtime"]["simulated_latency"]
+            mode = f"{r['mode']} @ virtual clock, plans land {k} tick{'s' if k > 1 else ''} late"
         else:
             mode = f"{r['mode']} @ {r['fps']:g} steps/s"
         lines.append(f"| {mode} | {r['partner']} | {r['mean']:.1f} ± {r['std']:.1f} (n={r['episodes']}) "
@@ -180,7 +181,7 @@ def plot_realtime(result: dict, png: Path) -> None:
         axes[1].text(xi, r["underrun_rate"], f"p95 {_ms(r['latency_ms']['p95'])} ms", ha="center", va="bottom",
                      fontsize=7)
     axes[1].set_ylabel("underrun rate (empty-queue ticks / ticks)")
-    clock = (f"plans land {result['simulated_latency']} ticks late (virtual clock)"
+    clock = (f"plans land {result['simulated_latency']} tick(s) late (virtual clock)"
              if result.get("simulated_latency") else f"at {result['fps']:g} steps/s")
     axes[1].set_title(f"async ticks {clock}; sync ticks wait", fontsize=9)
     for ax in axes:
