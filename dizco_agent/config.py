@@ -301,7 +301,6 @@ class PlannerConfig:
             raise ValueError("frame_tiebreak and vote_tiebreak are two rules for the same ties; pick one")
         _coerce_enum(self, "aggregate", Aggregate)
 
-
     @property
     def world_sampler(self) -> SamplerConfig:
         """The world model's sampler: ``sampler`` with ``world_sampler_steps`` when set."""
