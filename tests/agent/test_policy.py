@@ -219,6 +219,24 @@ def test_world_conditioning_is_checked_and_reaches_the_world_model():
             agent.close()
 
 
+def _sampler_steps_of_one_plan(agent, obs) -> list[int]:
+    """The sampler steps of [the proposer's, the world model's] samples in the agent's first plan."""
+    seen = []
+    for part in (agent.proposer.model, agent.imaginer.model):
+        real = part.sample
+
+        def spy(*args, _real=real, **kwargs):
+            seen.append(kwargs["sampler_cfg"].steps)
+            return _real(*args, **kwargs)
+        part.sample = spy
+    try:
+        agent.act(obs["player_0"])
+        agent.runtime.wait()
+    finally:
+        agent.close()
+    return seen
+
+
 def test_async_sampler_steps_apply_to_the_asynchronous_planner_only():
     with pytest.raises(ValueError, match="async_sampler_steps must be None or >= 1, got 0"):
         RuntimeConfig(async_sampler_steps=0)
@@ -232,21 +250,7 @@ def test_async_sampler_steps_apply_to_the_asynchronous_planner_only():
     for runtime, expected in ((RuntimeConfig(synchronous=True, async_sampler_steps=2), 4),
                               (RuntimeConfig(synchronous=False, async_sampler_steps=2), 2),
                               (RuntimeConfig(synchronous=False, async_sampler_steps=None), 4)):
-        agent = _tiny_agent(runtime=runtime)
-        seen = []
-        for part in (agent.proposer.model, agent.imaginer.model):
-            real = part.sample
-
-            def spy(*args, _real=real, **kwargs):
-                seen.append(kwargs["sampler_cfg"].steps)
-                return _real(*args, **kwargs)
-            part.sample = spy
-        try:
-            agent.act(obs["player_0"])
-            agent.runtime.wait()
-            assert seen == [expected, expected]     # one proposer and one world-model sample
-        finally:
-            agent.close()
+        assert _sampler_steps_of_one_plan(_tiny_agent(runtime=runtime), obs) == [expected, expected]
 
 
 def test_world_sampler_steps_apply_to_the_world_model_only_in_both_runtimes():
@@ -264,21 +268,7 @@ def test_world_sampler_steps_apply_to_the_world_model_only_in_both_runtimes():
                                        (RuntimeConfig(synchronous=False, async_sampler_steps=2),
                                         {"world_sampler_steps": 1}, [2, 1]),
                                        (RuntimeConfig(synchronous=True), {}, [4, 4])):
-        agent = _tiny_agent(runtime=runtime, **planner)
-        seen = []
-        for part in (agent.proposer.model, agent.imaginer.model):
-            real = part.sample
-
-            def spy(*args, _real=real, **kwargs):
-                seen.append(kwargs["sampler_cfg"].steps)
-                return _real(*args, **kwargs)
-            part.sample = spy
-        try:
-            agent.act(obs["player_0"])
-            agent.runtime.wait()
-            assert seen == expected                  # [proposer, world model]
-        finally:
-            agent.close()
+        assert _sampler_steps_of_one_plan(_tiny_agent(runtime=runtime, **planner), obs) == expected
 
 
 def test_grounded_steps_must_be_positive_and_reach_the_search(monkeypatch):
