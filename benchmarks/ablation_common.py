@@ -263,7 +263,7 @@ def planner_from(args: argparse.Namespace, models: Models, **overrides: Any) -> 
                   reward_to_go=args.reward_to_go, reward_shaping=args.reward_shaping, horizon=horizon,
                   device=models.device, seed=args.seed,
                   sampler=replace(d.sampler, steps=args.sampler_steps),
-                  world_sampler_steps=getattr(args, "world_sampler_steps", d.world_sampler_steps),
+                  world_sampler_steps=args.world_sampler_steps,
                   world_guidance=args.world_guidance, world_conditioning=args.world_conditioning,
                   partner_mode=getattr(args, "partner_mode", d.partner_mode))
     return replace(cfg, **overrides)

@@ -93,7 +93,7 @@ class AgentRuntime:
         self._thread: threading.Thread | None = None
         self._closed = False
         self._recent_elapsed: deque[int] = deque([1], maxlen=5)   # ticks per plan (lookahead)
-        self._pending: tuple | None = None   # virtual clock: (plan, started, committed, latency ms)
+        self._pending: tuple | None = None   # virtual clock: (plan, latency ms, started, committed)
         # Only asynchronous plans land late, and only a planner taking ``committed`` can use it.
         self.lookahead = config.lookahead and not config.synchronous and _takes_committed(planner)
 
@@ -126,16 +126,14 @@ class AgentRuntime:
     def _virtual_tick(self, observation: Any) -> None:
         """Virtual clock: land the pending plan once its latency has passed, then start the next
         one if the queue needs it (made now, landing ``simulated_latency`` ticks later)."""
-        if self._pending is not None and self._tick - self._pending[1] >= self.config.simulated_latency:
-            plan, started, committed, latency = self._pending
+        if self._pending is not None and self._tick - self._pending[2] >= self.config.simulated_latency:
+            plan, latency, started, committed = self._pending
             self._pending = None
             with self._lock:
                 self._land(plan, started, committed, latency)
         if self._pending is None and len(self.queue) < self.config.replan_threshold and not self._closed:
             committed = self._committed()
-            t0 = time.perf_counter()
-            plan = list(self.planner(observation) if committed is None else self.planner(observation, committed))
-            self._pending = (plan, self._tick, committed, (time.perf_counter() - t0) * 1000)
+            self._pending = (*self._make(observation, committed), self._tick, committed)
 
     def _committed(self) -> list[int] | None:
         """The queued actions expected to play while a plan runs (lookahead), else None."""
@@ -154,17 +152,21 @@ class AgentRuntime:
         self._thread = threading.Thread(target=self._plan, args=(observation, started, committed), daemon=True)
         self._thread.start()
 
-    def _plan(self, observation: Any, started: int, committed: list[int] | None = None) -> None:
+    def _make(self, observation: Any, committed: list[int] | None) -> tuple[list[int], float]:
+        """One planner call: (the plan, its latency in ms)."""
         t0 = time.perf_counter()
+        plan = list(self.planner(observation) if committed is None else self.planner(observation, committed))
+        return plan, (time.perf_counter() - t0) * 1000
+
+    def _plan(self, observation: Any, started: int, committed: list[int] | None = None) -> None:
         try:
-            plan = list(self.planner(observation) if committed is None else self.planner(observation, committed))
+            plan, latency = self._make(observation, committed)
         except Exception:   # a failing planner must not freeze the game: keep acting on what we have
             with self._lock:
                 self.stats.planner_errors += 1
             if self.config.synchronous:
                 raise
             return
-        latency = (time.perf_counter() - t0) * 1000
         with self._lock:
             self._land(plan, started, committed, latency)
 

@@ -93,12 +93,10 @@ class RuntimeSeat:
 
     def __init__(self, runtime: AgentRuntime, owner: Any = None, name: str | None = None,
                  obs_type: ObsType | str | None = None):
-        if runtime.config.synchronous:
-            raise ValueError("live play needs an asynchronous AgentRuntime (RuntimeConfig.synchronous=False): "
-                             "a synchronous one plans inside the tick and would stall the game")
-        if runtime.config.simulated_latency is not None:
-            raise ValueError("live play needs the wall clock (RuntimeConfig.simulated_latency=None): "
-                             "a virtual-clock runtime plans inside the tick and would stall the game")
+        if not runtime.config.threaded:
+            raise ValueError("live play needs an asynchronous AgentRuntime on the wall clock (RuntimeConfig("
+                             "synchronous=False, simulated_latency=None): a synchronous or virtual-clock one "
+                             "plans inside the tick and would stall the game")
         self.runtime, self.owner = runtime, owner
         self.name = name or str(getattr(owner, "name", "planner"))
         self.obs_type = ObsType.parse(obs_type or getattr(owner, "obs_type", ObsType.LOSSLESS))
