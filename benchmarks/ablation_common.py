@@ -245,6 +245,8 @@ def add_planner(parser: argparse.ArgumentParser, partner_mode: bool = True) -> N
     parser.add_argument("--reward-shaping", type=float, default=d.reward_shaping,
                         help="weight of the potting / soup-pickup shaping term in R (0: team reward only)")
     parser.add_argument("--sampler-steps", type=int, default=d.sampler.steps)
+    parser.add_argument("--proposer-guidance", type=float, default=d.proposer_guidance,
+                        help="CFG weight of the proposer's reward-to-go condition (1: no guidance, one forward)")
     parser.add_argument("--world-sampler-steps", type=int, default=d.world_sampler_steps,
                         help="the world model's sampler steps (default: --sampler-steps)")
     parser.add_argument("--world-guidance", type=float, default=d.world_guidance,
@@ -263,7 +265,7 @@ def planner_from(args: argparse.Namespace, models: Models, **overrides: Any) -> 
                   reward_to_go=args.reward_to_go, reward_shaping=args.reward_shaping, horizon=horizon,
                   device=models.device, seed=args.seed,
                   sampler=replace(d.sampler, steps=args.sampler_steps),
-                  world_sampler_steps=args.world_sampler_steps,
+                  world_sampler_steps=args.world_sampler_steps, proposer_guidance=args.proposer_guidance,
                   world_guidance=args.world_guidance, world_conditioning=args.world_conditioning,
                   partner_mode=getattr(args, "partner_mode", d.partner_mode))
     return replace(cfg, **overrides)

@@ -297,5 +297,7 @@ def test_planner_flags_reach_the_planner_and_default_to_its_config():
     default = ablation_common.planner_from(parser.parse_args([]), models)
     reference = PlannerConfig()
     assert default.world_guidance == reference.world_guidance and default.reward_to_go == reference.reward_to_go
-    cfg = ablation_common.planner_from(parser.parse_args(["--world-guidance", "2.5", "--reward-to-go", "60"]), models)
-    assert cfg.world_guidance == 2.5 and cfg.reward_to_go == 60.0
+    assert default.proposer_guidance == reference.proposer_guidance
+    cfg = ablation_common.planner_from(parser.parse_args(["--world-guidance", "2.5", "--reward-to-go", "60",
+                                                          "--proposer-guidance", "1.0"]), models)
+    assert cfg.world_guidance == 2.5 and cfg.reward_to_go == 60.0 and cfg.proposer_guidance == 1.0
