@@ -121,7 +121,11 @@ class ProposerConfig:
 
 @dataclass(frozen=True)
 class SamplerConfig:
-    steps: int = 4                     # few-step EDM (Euler / Heun) sampler
+    # Few-step EDM (Euler / Heun) sampler. The planner's proposer, with bc_train, n = 16, a plan
+    # every step (search-rule ablation, the default's seeds): 2 steps -17.5 +- 7.0 (counter
+    # circuit) / -8.8 +- 6.3 (multi-strategy) paired against 4; 8 steps (the world model kept at 4)
+    # -6.2 +- 9.4 / -8.8 +- 10.6. So 4.
+    steps: int = 4
     sigma_min: float = 0.002
     sigma_max: float = 80.0
     rho: float = 7.0
@@ -198,7 +202,12 @@ class PlannerConfig:
     # 66.2 (earlier proposer, 4 per seat: 2.5 at 0, 7.5 at 3, 10 at None). The multi-strategy world
     # model trained on the scripted expert's data narrowed the gap (61.2 at 3, 66.2 at None).
     grounding_margin: int | None = None
-    proposer_guidance: float = 1.5     # CFG weight on the reward-to-go condition
+    # CFG weight on the proposer's reward-to-go condition. With bc_train, n = 16, a plan every step
+    # (search-rule ablation, --proposer-guidance W, the default's seeds): counter circuit 90.0 at 1
+    # (no guidance, one forward per step; paired -3.8 +- 5.5) and 82.5 at 2.5 (-11.2 +- 5.8) vs 93.8,
+    # multi-strategy 92.5 (+1.2 +- 10.1) and 91.2 (0.0 +- 11.4) vs 91.2: neither above on both
+    # layouts, the rule fixed before the runs, so 1.5.
+    proposer_guidance: float = 1.5
     # CFG weight on the action / partner conditions. With bc_train, n = 16, a plan every step
     # (search-rule ablation, --world-guidance 2.0): counter circuit 98.8 vs 91.2 at 1,
     # multi-strategy 82.5 vs 90.0; not better on both layouts, so 1.
