@@ -185,7 +185,9 @@ class PlannerConfig:
     # with its strongest partners, in which the partner does much of the work. Picked with the
     # training partner bc_train only (proposer alone, 8 episodes per seat): counter circuit 75.0 /
     # 78.8 / 65.0 / 71.2 / 55.0 at 60 / 80 / 100 / 120 / 150, multi-strategy 58.8 / 58.8 / 60.0 /
-    # 61.2 / 51.2.
+    # 61.2 / 51.2. Under the shipped search (bc_train, n = 16, search-rule ablation --reward-to-go
+    # 100, the default's seeds): counter circuit 95.0 vs 93.8 (paired +1.2 +- 7.6), multi-strategy
+    # 90.0 vs 91.2 (-1.2 +- 9.4); not above on both layouts, so 80.
     reward_to_go: float = 80.0
     # RewardConfig.shaping_weight of R (0: R is the team reward). With 0 no imagined future of the
     # shipped world model delivered within H = 32 (100 of 100 plans vs bc_train returned 0), so the
