@@ -133,7 +133,13 @@ class AgentRuntime:
                 self._land(plan, started, committed, latency)
         if self._pending is None and len(self.queue) < self.config.replan_threshold and not self._closed:
             committed = self._committed()
-            self._pending = (*self._make(observation, committed), self._tick, committed)
+            try:
+                made = self._make(observation, committed)
+            except Exception:   # counted as in the other runtimes, then raised as synchronously
+                with self._lock:
+                    self.stats.planner_errors += 1
+                raise
+            self._pending = (*made, self._tick, committed)
 
     def _committed(self) -> list[int] | None:
         """The queued actions expected to play while a plan runs (lookahead), else None."""

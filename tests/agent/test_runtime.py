@@ -176,3 +176,4 @@ def test_virtual_clock_planner_errors_raise():
     rt = AgentRuntime(planner, RuntimeConfig(simulated_latency=1))
     with pytest.raises(RuntimeError, match="world model exploded"):
         rt.act(None)
+    assert rt.stats.planner_errors == 1
