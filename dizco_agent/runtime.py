@@ -133,13 +133,7 @@ class AgentRuntime:
                 self._land(plan, started, committed, latency)
         if self._pending is None and len(self.queue) < self.config.replan_threshold and not self._closed:
             committed = self._committed()
-            try:
-                made = self._make(observation, committed)
-            except Exception:   # counted as in the other runtimes, then raised as synchronously
-                with self._lock:
-                    self.stats.planner_errors += 1
-                raise
-            self._pending = (*made, self._tick, committed)
+            self._pending = (*self._make(observation, committed), self._tick, committed)   # errors raise
 
     def _committed(self) -> list[int] | None:
         """The queued actions expected to play while a plan runs (lookahead), else None."""
@@ -159,17 +153,20 @@ class AgentRuntime:
         self._thread.start()
 
     def _make(self, observation: Any, committed: list[int] | None) -> tuple[list[int], float]:
-        """One planner call: (the plan, its latency in ms)."""
+        """One planner call: (the plan, its latency in ms); a failing call is counted, then raised."""
         t0 = time.perf_counter()
-        plan = list(self.planner(observation) if committed is None else self.planner(observation, committed))
+        try:
+            plan = list(self.planner(observation) if committed is None else self.planner(observation, committed))
+        except Exception:
+            with self._lock:
+                self.stats.planner_errors += 1
+            raise
         return plan, (time.perf_counter() - t0) * 1000
 
     def _plan(self, observation: Any, started: int, committed: list[int] | None = None) -> None:
         try:
             plan, latency = self._make(observation, committed)
         except Exception:   # a failing planner must not freeze the game: keep acting on what we have
-            with self._lock:
-                self.stats.planner_errors += 1
             if self.config.synchronous:
                 raise
             return
