@@ -147,7 +147,8 @@ def build_agent(models: Models, layout: str, variant: Variant, steps: int, seed:
         if not variant.hypotheses:
             raise ValueError("partner_mode 'infer' needs the training partners as hypotheses")
         inference = PartnerInference(layout, partners=list(variant.hypotheses),
-                                     cfg=InferenceConfig(horizon=steps, seed=seed))
+                                     cfg=InferenceConfig(horizon=steps, seed=seed,
+                                                         temperature=planner.partner_temperature))
     policy = DizcoPolicy(layout, models.world, models.proposer, planner, runtime, agent=agent, horizon=steps,
                          partner_inference=inference, oracle_partner=variant.oracle_partner,
                          value_model=models.value if planner.value_steps is not None else None)
@@ -256,6 +257,8 @@ def add_planner(parser: argparse.ArgumentParser, partner_mode: bool = True) -> N
                         help="the plan and partner conditions composed (eq. 3) or as one joint condition")
     if partner_mode:
         parser.add_argument("--partner-mode", default=d.partner_mode, choices=("unconditional", "infer"))
+    parser.add_argument("--partner-temperature", type=float, default=d.partner_temperature,
+                        help="partner inference's posterior temperature (> 1 hedges over several partners)")
 
 
 def planner_from(args: argparse.Namespace, models: Models, **overrides: Any) -> PlannerConfig:
@@ -267,7 +270,8 @@ def planner_from(args: argparse.Namespace, models: Models, **overrides: Any) -> 
                   sampler=replace(d.sampler, steps=args.sampler_steps),
                   world_sampler_steps=args.world_sampler_steps, proposer_guidance=args.proposer_guidance,
                   world_guidance=args.world_guidance, world_conditioning=args.world_conditioning,
-                  partner_mode=getattr(args, "partner_mode", d.partner_mode))
+                  partner_mode=getattr(args, "partner_mode", d.partner_mode),
+                  partner_temperature=args.partner_temperature)
     return replace(cfg, **overrides)
 
 

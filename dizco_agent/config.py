@@ -228,6 +228,10 @@ class PlannerConfig:
     # vs 90.0 unconditional, multi-strategy 81.2 vs 78.8. Unconditional was to become the default
     # if above on both layouts (the rule fixed before the runs), so INFER stays.
     partner_mode: PartnerMode = PartnerMode.INFER
+    # Online inference's posterior temperature (``InferenceConfig.temperature``): the summed
+    # log-likelihoods of the last K partner steps are divided by it, so above 1 the posterior hedges
+    # over the training partners that explain a stranger about as well instead of betting on one.
+    partner_temperature: float = 1.0
     aggregate: Aggregate = Aggregate.MAX   # rank candidates by their best or mean imagined return
     # The rest of the previously chosen plan re-enters the search as a candidate that wins ties.
     warm_start: bool = False
@@ -306,6 +310,8 @@ class PlannerConfig:
             raise ValueError(f"grounded_steps must be None or >= 1, got {self.grounded_steps}")
         if self.world_sampler_steps is not None and self.world_sampler_steps < 1:
             raise ValueError(f"world_sampler_steps must be None or >= 1, got {self.world_sampler_steps}")
+        if not self.partner_temperature > 0:
+            raise ValueError(f"partner_temperature must be positive, got {self.partner_temperature}")
         _coerce_enum(self, "partner_mode", PartnerMode)
         _coerce_enum(self, "world_conditioning", WorldConditioning)
         if self.frame_tiebreak and self.vote_tiebreak:

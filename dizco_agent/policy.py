@@ -170,8 +170,8 @@ class DizcoPolicy(PolicyBase):
             value, _ = load_model(folder / "value", kind="value", layout=layout, device=device)
         inference = None
         if planner.partner_mode is PartnerMode.INFER:
-            from .planning.partner_inference import PartnerInference
-            inference = PartnerInference(layout)
+            from .planning.partner_inference import InferenceConfig, PartnerInference
+            inference = PartnerInference(layout, cfg=InferenceConfig(temperature=planner.partner_temperature))
         return cls(layout, world, proposer, planner, runtime, agent=agent, partner_inference=inference,
                    oracle_partner=overrides.get("oracle_partner"), value_model=value)
 

@@ -143,14 +143,17 @@ class PartnerInference:
             out[k] = m.probs(views[m.obs_type])
         return out
 
-    def update(self, state: EngineState, partner_action: int | Sequence[int], ego_seat: int) -> None:
-        """Add one real step: the partner took ``partner_action`` (or any of a set of them) in ``state``."""
+    def update(self, state: EngineState, partner_action: int | Sequence[int], ego_seat: int) -> np.ndarray:
+        """Add one real step: the partner took ``partner_action`` (or any of a set of them) in ``state``.
+
+        Returns the (P, 6) action distributions it scored them with (each partner's, in ``state``)."""
         actions = np.atleast_1d(np.asarray(partner_action, np.int64))
         probs = self.action_probs(state, ego_seat)
         if actions.size:
             self._loglik.append(np.log(probs[:, actions].sum(axis=1)))
         for m in self._models:
             m.observed(actions)
+        return probs
 
     def update_transition(self, state: EngineState, next_state: EngineState, ego_seat: int,
                           ego_action: int | None = None) -> np.ndarray:

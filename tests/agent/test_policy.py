@@ -286,3 +286,19 @@ def test_grounded_steps_must_be_positive_and_reach_the_search(monkeypatch):
     obs, _ = overcooked_v0.parallel_env(obs_type="lossless").reset(seed=0)
     agent.act(obs["player_0"])
     assert seen == [(True, 4)]
+
+
+def test_partner_temperature_reaches_the_shipped_agents_inference():
+    with pytest.raises(ValueError, match="partner_temperature must be positive, got 0"):
+        PlannerConfig(partner_temperature=0)
+    agent = DizcoPolicy.from_pretrained("counter_circuit", synchronous=True, partner_temperature=4.0)
+    inference = agent.partner_inference
+    assert agent.planner_cfg.partner_temperature == 4.0 and inference.cfg.temperature == 4.0
+    env = overcooked_v0.parallel_env()
+    obs, _ = env.reset(seed=0)
+    for _ in range(6):
+        obs, *_ = env.step({"player_0": agent.act(obs["player_0"]), "player_1": 2})
+    agent._inferred_mix()                     # drains the steps seen into the posterior
+    z = inference.log_likelihood() / 4.0
+    np.testing.assert_allclose(inference.posterior(), np.exp(z - z.max()) / np.exp(z - z.max()).sum())
+    assert inference.num_observations >= 5

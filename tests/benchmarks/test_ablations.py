@@ -298,6 +298,14 @@ def test_planner_flags_reach_the_planner_and_default_to_its_config():
     reference = PlannerConfig()
     assert default.world_guidance == reference.world_guidance and default.reward_to_go == reference.reward_to_go
     assert default.proposer_guidance == reference.proposer_guidance
+    assert default.partner_temperature == reference.partner_temperature
     cfg = ablation_common.planner_from(parser.parse_args(["--world-guidance", "2.5", "--reward-to-go", "60",
-                                                          "--proposer-guidance", "1.0"]), models)
+                                                          "--proposer-guidance", "1.0", "--partner-temperature",
+                                                          "16"]), models)
     assert cfg.world_guidance == 2.5 and cfg.reward_to_go == 60.0 and cfg.proposer_guidance == 1.0
+    assert cfg.partner_temperature == 16.0
+    # ... and on to the inference of the agent a cell builds
+    hyps = tuple(registry.training_population("counter_circuit")[:2])
+    agent = ablation_common.build_agent(models, "counter_circuit", ablation_common.Variant(cfg, hypotheses=hyps),
+                                        steps=20, seed=0)
+    assert agent.partner_inference.cfg.temperature == 16.0
