@@ -19,8 +19,9 @@ planner would use: the top-k partners of the tempered posterior over the last K 
 their action distributions weighted by the posterior. Reported per T: the mean log predictive
 probability of the partner's action (the set of actions that explain the transition; higher is
 better), the share of steps whose most probable action is in that set, and the posterior's mean
-largest weight (1: one partner). Every T is scored on the same games (the partners' action
-distributions do not depend on T), so the comparison is paired.
+largest weight (1: one partner); and, for comparison, how often the partner repeats the action
+it last took (the look-ahead's guess, ``RuntimeConfig.lookahead``). Every T is scored on the
+same games (the partners' action distributions do not depend on T), so the comparison is paired.
 """
 from __future__ import annotations
 
@@ -127,6 +128,9 @@ def calibrate(layout: str, partner: str, ego: str, episodes: int, seed: int, tem
                      "log_predictive_se": float(logp.std(ddof=1) / np.sqrt(len(logp))) if len(logp) > 1 else 0.0,
                      "top1_accuracy": float(np.mean([g[k]["top1_accuracy"] for g in per_game])),
                      "mean_top_weight": float(np.mean([g[k]["mean_top_weight"] for g in per_game]))})
+    # The look-ahead's forecast (``DizcoPolicy._predict``): the partner repeats the action it was
+    # last seen to take (the first of a set that explains the step), for comparison.
+    repeat = [int(o[t - 1][0]) in set(o[t].tolist()) for o in observed for t in range(1, len(o))]
     base = np.array([g[0]["log_predictive"] for g in per_game])
     for k, row in enumerate(rows):   # paired with the first temperature, game by game
         diff = np.array([g[k]["log_predictive"] for g in per_game]) - base
@@ -135,7 +139,8 @@ def calibrate(layout: str, partner: str, ego: str, episodes: int, seed: int, tem
     best = max(rows, key=lambda r: r["log_predictive"])
     return {"layout": layout, "partner": partner, "ego": ego, "episodes_per_seat": episodes, "seed": seed,
             "window": cfg.window, "top_k": cfg.top_k, "epsilon": cfg.epsilon, "hypotheses": len(hypotheses),
-            "rows": rows, "best_temperature": best["temperature"]}
+            "rows": rows, "best_temperature": best["temperature"],
+            "repeat_last_accuracy": float(np.mean(repeat))}
 
 
 def plot(result: dict, path: Path) -> None:
@@ -190,7 +195,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"T = {r['temperature']:6.1f}  log p = {r['log_predictive']:.4f} ± {r['log_predictive_se']:.4f}"
               f"  (paired vs T = {result['rows'][0]['temperature']:g}: {r['paired_vs_first']:+.4f} ± "
               f"{r['paired_vs_first_se']:.4f})  top-1 {r['top1_accuracy']:.3f}  top weight {r['mean_top_weight']:.3f}")
-    print(f"best temperature: {result['best_temperature']:g}")
+    print(f"best temperature: {result['best_temperature']:g}; the partner repeating its last action: "
+          f"top-1 {result['repeat_last_accuracy']:.3f}")
     if args.png:
         plot(result, args.png)
         result["png"] = str(args.png)

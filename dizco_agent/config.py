@@ -231,6 +231,11 @@ class PlannerConfig:
     # Online inference's posterior temperature (``InferenceConfig.temperature``): the summed
     # log-likelihoods of the last K partner steps are divided by it, so above 1 the posterior hedges
     # over the training partners that explain a stranger about as well instead of betting on one.
+    # T = 16 forecast bc_train's next action best with bc_train left out of the hypotheses
+    # (benchmarks.inference_calibration, both layouts summed; +0.038 / +0.007 nats per step over
+    # T = 1), but played no better with it left out (search-rule ablation --leave-partner-out,
+    # n = 16, the default's seeds): counter circuit 91.2 vs 88.8 (paired +2.5 +- 2.5),
+    # multi-strategy 81.2 vs 81.2 (the same games). Not above on both layouts, so 1.
     partner_temperature: float = 1.0
     aggregate: Aggregate = Aggregate.MAX   # rank candidates by their best or mean imagined return
     # The rest of the previously chosen plan re-enters the search as a candidate that wins ties.

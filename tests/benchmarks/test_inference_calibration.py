@@ -46,6 +46,7 @@ def test_calibrate_plays_the_partner_left_out_and_pairs_every_temperature():
     assert np.isclose(second["paired_vs_first"], second["log_predictive"] - first["log_predictive"])
     assert all(r["log_predictive"] < 0 and 0 < r["mean_top_weight"] <= 1 for r in out["rows"])
     assert out["best_temperature"] in (1.0, 8.0)
+    assert 0.0 <= out["repeat_last_accuracy"] <= 1.0
 
 
 @pytest.mark.parametrize("partner, message", [("human_proxy", "held out"), ("scripted_lazy_nobody", "not a training")])
