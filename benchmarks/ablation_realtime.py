@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from baselines import registry
-from dizco_agent.config import RuntimeConfig
+from dizco_agent.config import PlannerConfig, RuntimeConfig
 from dizco_envs.overcooked.observations import encode
 from dizco_envs.overcooked.vector import OvercookedVectorEnv
 
@@ -91,8 +91,7 @@ def play_episode(agent, partner, layout: str, steps: int, seed: int, agent_seat:
             "late_ticks": late, "steps_per_s": steps / wall, "tick_ms": tick_ms}
 
 
-def run_mode(models: Models, args: argparse.Namespace, mode: str, partner_name: str) -> dict:
-    planner = planner_from(args, models)
+def run_mode(models: Models, args: argparse.Namespace, planner: PlannerConfig, mode: str, partner_name: str) -> dict:
     variant = Variant(planner, hypotheses=hypotheses_for(args.layout, planner))
     runtime = RuntimeConfig(synchronous=mode == "sync", replan_threshold=args.replan_threshold,
                             lookahead=mode == "async_lookahead", async_sampler_steps=args.async_sampler_steps,
@@ -138,8 +137,9 @@ def run_realtime(args: argparse.Namespace, models: Models) -> dict:
         raise SystemExit("error: --fps must be positive")
     if args.simulated_latency is not None and args.simulated_latency < 1:
         raise SystemExit(f"error: --simulated-latency must be >= 1 ticks, got {args.simulated_latency}")
-    rows = [run_mode(models, args, m, p) for p in args.partners for m in args.modes]
-    return {"planner": asdict(planner_from(args, models)), "fps": args.fps,
+    planner = planner_from(args, models)   # one config for every row, and the one the JSON records
+    rows = [run_mode(models, args, planner, m, p) for p in args.partners for m in args.modes]
+    return {"planner": asdict(planner), "fps": args.fps,
             "simulated_latency": args.simulated_latency, "partners": args.partners,
             "modes": args.modes, "rows": rows}
 

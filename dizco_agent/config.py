@@ -399,10 +399,19 @@ class RuntimeConfig:
         return not self.synchronous and self.simulated_latency is None
 
     def planner_for(self, planner: PlannerConfig) -> PlannerConfig:
-        """``planner`` as this runtime runs it: asynchronous, with ``async_sampler_steps`` applied."""
-        if self.synchronous or self.async_sampler_steps is None:
+        """``planner`` as this runtime runs it: synchronous, unchanged; asynchronous, each plan
+        grounds at least ``async_plan_steps`` actions (at most H) and the sampler takes
+        ``async_sampler_steps`` when set. Every planner (DiZCo's search, the proposer alone) reads
+        its ``plan_steps`` from the result, so the two runtimes differ in one place."""
+        if self.synchronous:
             return planner
-        return replace(planner, sampler=replace(planner.sampler, steps=self.async_sampler_steps))
+        changes: dict[str, Any] = {}
+        steps = min(planner.horizon, max(planner.plan_steps, self.async_plan_steps))
+        if steps != planner.plan_steps:
+            changes["plan_steps"] = steps
+        if self.async_sampler_steps is not None:
+            changes["sampler"] = replace(planner.sampler, steps=self.async_sampler_steps)
+        return replace(planner, **changes) if changes else planner
 
 
 def planner_and_runtime(overrides: dict[str, Any], extra: tuple[str, ...] = (),

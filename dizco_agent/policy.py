@@ -262,10 +262,8 @@ class DizcoPolicy(PolicyBase):
         state, history, t = context
         cfg = self.planner_cfg
         self._plans += 1
-        steps = cfg.plan_steps if self.runtime.config.synchronous else \
-            min(cfg.horizon, max(cfg.plan_steps, self.runtime.config.async_plan_steps))
         result = search(state, 0, history, self.proposer, self.imaginer, self.reward, self.inverse,
-                        cfg.num_candidates, cfg.sims_per_candidate, steps,
+                        cfg.num_candidates, cfg.sims_per_candidate, cfg.plan_steps,   # runtime.planner_for's
                         cfg.reward_to_go, self._partner_condition(), seed=cfg.seed * 100_003 + self._plans,
                         aggregate=cfg.aggregate, warm=self._warm_plan(t) if cfg.warm_start else None,
                         score_grounded=cfg.score_grounded, grounded_steps=cfg.grounded_steps,

@@ -127,6 +127,23 @@ def test_async_plans_ground_async_plan_steps_actions():
         agent.close()
 
 
+def test_the_proposer_alone_queues_async_plan_steps_actions_too():
+    from dizco_agent.planning.proposer_only import ProposerOnlyPolicy
+    torch.manual_seed(0)
+    proposer = ActionProposer(ProposerConfig(layout="counter_circuit", base_channels=16, channel_mults=(1, 2))).eval()
+    obs, _ = overcooked_v0.parallel_env(horizon=5).reset(seed=0)
+    for runtime, want in ((RuntimeConfig(synchronous=True), 1),
+                          (RuntimeConfig(async_plan_steps=6, lookahead=False), 6)):
+        agent = ProposerOnlyPolicy("counter_circuit", proposer, PlannerConfig(plan_steps=1), runtime)
+        agent.act(obs["player_0"])
+        agent.runtime.wait(timeout=60)
+        # the first plan: what is queued, plus the action played from it (synchronous) or the
+        # ticks that passed while it was made (asynchronous: the one this act played, a fallback)
+        played = 1 if runtime.synchronous else agent.runtime.stats.stale_dropped
+        assert len(agent.planned()) + played == want
+        agent.close()
+
+
 def test_lookahead_plans_from_where_the_committed_actions_lead():
     from dizco_envs.overcooked.constants import Action
     from dizco_envs.overcooked.engine import step
@@ -241,11 +258,15 @@ def test_async_sampler_steps_apply_to_the_asynchronous_planner_only():
     with pytest.raises(ValueError, match="async_sampler_steps must be None or >= 1, got 0"):
         RuntimeConfig(async_sampler_steps=0)
     planner = PlannerConfig()
-    assert RuntimeConfig(async_sampler_steps=None).planner_for(planner) is planner
     assert RuntimeConfig(synchronous=True, async_sampler_steps=2).planner_for(planner) is planner
+    # asynchronous: the sampler's steps and the grounded actions, nothing else
+    assert RuntimeConfig(async_sampler_steps=None).planner_for(planner) == PlannerConfig(plan_steps=8)
     fast = RuntimeConfig(synchronous=False, async_sampler_steps=2).planner_for(planner)
     assert fast.sampler.steps == 2 and fast.sampler.solver == planner.sampler.solver
-    assert fast == PlannerConfig(sampler=fast.sampler)       # nothing else changes
+    assert fast == PlannerConfig(sampler=fast.sampler, plan_steps=8)
+    assert RuntimeConfig(async_plan_steps=40).planner_for(planner).plan_steps == planner.horizon   # at most H
+    long = PlannerConfig(plan_steps=12)
+    assert RuntimeConfig(async_plan_steps=8).planner_for(long) is long                            # at least 8
     obs, _ = overcooked_v0.parallel_env(obs_type="lossless").reset(seed=0)
     for runtime, expected in ((RuntimeConfig(synchronous=True, async_sampler_steps=2), 4),
                               (RuntimeConfig(synchronous=False, async_sampler_steps=2), 2),
