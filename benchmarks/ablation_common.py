@@ -243,6 +243,8 @@ def add_planner(parser: argparse.ArgumentParser, partner_mode: bool = True) -> N
     parser.add_argument("--sims", type=int, default=d.sims_per_candidate, help="J")
     parser.add_argument("--plan-steps", type=int, default=d.plan_steps, help="H_plan")
     parser.add_argument("--reward-to-go", type=float, default=d.reward_to_go)
+    parser.add_argument("--reward-to-go-scaled", action="store_true", default=d.reward_to_go_scaled,
+                        help="ask for the reward-to-go in proportion to the episode's time left")
     parser.add_argument("--reward-shaping", type=float, default=d.reward_shaping,
                         help="weight of the potting / soup-pickup shaping term in R (0: team reward only)")
     parser.add_argument("--sampler-steps", type=int, default=d.sampler.steps)
@@ -265,7 +267,8 @@ def planner_from(args: argparse.Namespace, models: Models, **overrides: Any) -> 
     d = PlannerConfig()
     horizon = int((models.world or models.proposer).cfg.horizon)
     cfg = replace(d, num_candidates=args.num_candidates, sims_per_candidate=args.sims, plan_steps=args.plan_steps,
-                  reward_to_go=args.reward_to_go, reward_shaping=args.reward_shaping, horizon=horizon,
+                  reward_to_go=args.reward_to_go, reward_to_go_scaled=args.reward_to_go_scaled,
+                  reward_shaping=args.reward_shaping, horizon=horizon,
                   device=models.device, seed=args.seed,
                   sampler=replace(d.sampler, steps=args.sampler_steps),
                   world_sampler_steps=args.world_sampler_steps, proposer_guidance=args.proposer_guidance,

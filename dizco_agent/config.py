@@ -189,6 +189,10 @@ class PlannerConfig:
     # 100, the default's seeds): counter circuit 95.0 vs 93.8 (paired +1.2 +- 7.6), multi-strategy
     # 90.0 vs 91.2 (-1.2 +- 9.4); not above on both layouts, so 80.
     reward_to_go: float = 80.0
+    # Ask for the reward-to-go in proportion to the time left: reward_to_go * (T - t) / T at step
+    # t of a T-step episode (``reward_to_go`` at the start), as the data's reward-to-go (the team
+    # reward still to come) shrinks towards the end; a constant asks for 80 in the last 50 steps.
+    reward_to_go_scaled: bool = False
     # RewardConfig.shaping_weight of R (0: R is the team reward). With 0 no imagined future of the
     # shipped world model delivered within H = 32 (100 of 100 plans vs bc_train returned 0), so the
     # argmax always fell on candidate 0 and I, J changed nothing (search-budget ablation). Potting
@@ -322,6 +326,12 @@ class PlannerConfig:
         if self.frame_tiebreak and self.vote_tiebreak:
             raise ValueError("frame_tiebreak and vote_tiebreak are two rules for the same ties; pick one")
         _coerce_enum(self, "aggregate", Aggregate)
+
+    def reward_to_go_at(self, t: int, episode_steps: int) -> float:
+        """The reward-to-go asked of the proposer at step ``t`` of an ``episode_steps``-step episode."""
+        if not self.reward_to_go_scaled:
+            return self.reward_to_go
+        return self.reward_to_go * max(0, episode_steps - t) / episode_steps
 
     @property
     def world_sampler(self) -> SamplerConfig:

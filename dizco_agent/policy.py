@@ -264,7 +264,8 @@ class DizcoPolicy(PolicyBase):
         self._plans += 1
         result = search(state, 0, history, self.proposer, self.imaginer, self.reward, self.inverse,
                         cfg.num_candidates, cfg.sims_per_candidate, cfg.plan_steps,   # runtime.planner_for's
-                        cfg.reward_to_go, self._partner_condition(), seed=cfg.seed * 100_003 + self._plans,
+                        cfg.reward_to_go_at(t, self.horizon), self._partner_condition(),
+                        seed=cfg.seed * 100_003 + self._plans,
                         aggregate=cfg.aggregate, warm=self._warm_plan(t) if cfg.warm_start else None,
                         score_grounded=cfg.score_grounded, grounded_steps=cfg.grounded_steps,
                         frame_tiebreak=cfg.frame_tiebreak, discount=cfg.discount, value=self.value,

@@ -323,3 +323,24 @@ def test_partner_temperature_reaches_the_shipped_agents_inference():
     z = inference.log_likelihood() / 4.0
     np.testing.assert_allclose(inference.posterior(), np.exp(z - z.max()) / np.exp(z - z.max()).sum())
     assert inference.num_observations >= 5
+
+
+def test_a_scaled_reward_to_go_shrinks_with_the_time_left():
+    assert PlannerConfig().reward_to_go_at(300, 400) == PlannerConfig().reward_to_go            # constant
+    scaled = PlannerConfig(reward_to_go=80.0, reward_to_go_scaled=True)
+    assert [scaled.reward_to_go_at(t, 400) for t in (0, 100, 399, 400)] == [80.0, 60.0, 0.2, 0.0]
+    agent = _tiny_agent(reward_to_go=80.0, reward_to_go_scaled=True, plan_steps=1)
+    agent.horizon = 10
+    asked = []
+    inner = agent.proposer
+
+    class Recording:
+        def propose(self, history, reward_to_go, n, seed):
+            asked.append(reward_to_go)
+            return inner.propose(history, reward_to_go, n, seed)
+    agent.proposer = Recording()
+    env = overcooked_v0.parallel_env(horizon=10)
+    obs, _ = env.reset(seed=0)
+    for _ in range(4):
+        obs, *_ = env.step({"player_0": agent.act(obs["player_0"]), "player_1": 4})
+    np.testing.assert_allclose(asked, [80.0, 72.0, 64.0, 56.0])

@@ -303,7 +303,8 @@ def test_planner_flags_reach_the_planner_and_default_to_its_config():
                                                           "--proposer-guidance", "1.0", "--partner-temperature",
                                                           "16"]), models)
     assert cfg.world_guidance == 2.5 and cfg.reward_to_go == 60.0 and cfg.proposer_guidance == 1.0
-    assert cfg.partner_temperature == 16.0
+    assert cfg.partner_temperature == 16.0 and not cfg.reward_to_go_scaled
+    assert ablation_common.planner_from(parser.parse_args(["--reward-to-go-scaled"]), models).reward_to_go_scaled
     # ... and on to the inference of the agent a cell builds
     hyps = tuple(registry.training_population("counter_circuit")[:2])
     agent = ablation_common.build_agent(models, "counter_circuit", ablation_common.Variant(cfg, hypotheses=hyps),
