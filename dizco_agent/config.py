@@ -191,7 +191,11 @@ class PlannerConfig:
     reward_to_go: float = 80.0
     # Ask for the reward-to-go in proportion to the time left: reward_to_go * (T - t) / T at step
     # t of a T-step episode (``reward_to_go`` at the start), as the data's reward-to-go (the team
-    # reward still to come) shrinks towards the end; a constant asks for 80 in the last 50 steps.
+    # reward still to come) shrinks towards the end; a constant asks for 80 in the last 50 steps
+    # (the counter circuit data: 12.1 on average still to come at t = 350, 20 at its 90th
+    # percentile). With bc_train, n = 16, the default's seeds (search-rule ablation
+    # --reward-to-go-scaled): counter circuit 88.8 vs 93.8 (paired -5.0 +- 8.5), multi-strategy
+    # 92.5 vs 91.2 (+1.2 +- 8.1); not above on both layouts (the rule fixed before the run), so off.
     reward_to_go_scaled: bool = False
     # RewardConfig.shaping_weight of R (0: R is the team reward). With 0 no imagined future of the
     # shipped world model delivered within H = 32 (100 of 100 plans vs bc_train returned 0), so the
