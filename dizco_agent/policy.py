@@ -133,6 +133,11 @@ class DizcoPolicy(PolicyBase):
         self.reward = PlaneReward(self.layout, planner_reward(planner))
         self.value = LearnedValue(value_model, self.layout) if value_model is not None else None
         self.inverse = InverseDynamics(self.layout, horizon, margin=planner.grounding_margin)
+        inference_cfg = getattr(partner_inference, "cfg", None)
+        if inference_cfg is not None and inference_cfg.temperature != planner.partner_temperature:
+            raise ValueError(f"the partner inference's temperature {inference_cfg.temperature} is not the "
+                             f"planner's partner_temperature {planner.partner_temperature}; build one with "
+                             f"InferenceConfig(temperature={planner.partner_temperature})")
         self.partner_inference = partner_inference
         # Asynchronous: the partner's steps are scored in a thread of their own, off the planner's
         # path; synchronous or on a virtual clock: in the planner's call, so that a game is reproducible.
@@ -260,10 +265,10 @@ class DizcoPolicy(PolicyBase):
         if committed:
             context = self._predict(context, committed)
         state, history, t = context
-        cfg = self.planner_cfg
+        cfg = self.planner_cfg   # as the runtime runs it (RuntimeConfig.planner_for): its plan_steps too
         self._plans += 1
         result = search(state, 0, history, self.proposer, self.imaginer, self.reward, self.inverse,
-                        cfg.num_candidates, cfg.sims_per_candidate, cfg.plan_steps,   # runtime.planner_for's
+                        cfg.num_candidates, cfg.sims_per_candidate, cfg.plan_steps,
                         cfg.reward_to_go_at(t, self.horizon), self._partner_condition(),
                         seed=cfg.seed * 100_003 + self._plans,
                         aggregate=cfg.aggregate, warm=self._warm_plan(t) if cfg.warm_start else None,

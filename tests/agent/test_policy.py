@@ -323,6 +323,9 @@ def test_partner_temperature_reaches_the_shipped_agents_inference():
     z = inference.log_likelihood() / 4.0
     np.testing.assert_allclose(inference.posterior(), np.exp(z - z.max()) / np.exp(z - z.max()).sum())
     assert inference.num_observations >= 5
+    with pytest.raises(ValueError, match="temperature 4.0 is not the planner's partner_temperature 1.0"):
+        DizcoPolicy("counter_circuit", None, None, PlannerConfig(), RuntimeConfig(synchronous=True),
+                    partner_inference=inference)
 
 
 def test_a_scaled_reward_to_go_shrinks_with_the_time_left():
