@@ -108,8 +108,9 @@ def calibrate(layout: str, partner: str, ego: str, episodes: int, seed: int, tem
     held = [name for name in (partner, ego) if name in registry.HELD_OUT]
     if held:
         raise ValueError(f"calibration plays training partners only; {held[0]!r} is held out")
-    hypotheses = [e for e in registry.training_population(layout) if e.name != partner]
-    if len(hypotheses) == len(registry.training_population(layout)):
+    population = registry.training_population(layout)
+    hypotheses = [e for e in population if e.name != partner]
+    if len(hypotheses) == len(population):
         raise ValueError(f"{partner!r} is not a training partner of {layout}: nothing is left out")
     inference = PartnerInference(layout, partners=hypotheses, cfg=cfg)
     ego_policy = registry.load(ego, layout=layout, seed=seed)
