@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import shlex
 import sys
+from dataclasses import replace
 from pathlib import Path
 from types import MappingProxyType
 
@@ -35,7 +36,6 @@ import numpy as np
 from tqdm import tqdm
 
 from baselines import registry
-from dizco_agent.planning.inverse_dynamics import InverseDynamics
 from dizco_agent.planning.partner_inference import InferenceConfig, PartnerInference
 from dizco_envs.atomic_file import atomic_write_json
 from dizco_envs.overcooked.constants import DEFAULT_HORIZON
@@ -55,7 +55,6 @@ def record_game(layout: str, ego, partner, inference: PartnerInference, ego_seat
     partner actions that explain that step's transition (non-empty)."""
     vec = OvercookedVectorEnv(1, layout=layout, horizon=horizon, encode_obs=False)
     vec.reset(seed=seed)
-    inverse = InverseDynamics(vec.layout, horizon)
     for k, policy in enumerate((ego, partner)):
         if hasattr(policy, "seed"):
             policy.seed(seed + k)
@@ -69,8 +68,7 @@ def record_game(layout: str, ego, partner, inference: PartnerInference, ego_seat
         for seat, policy in enumerate(seats):
             actions[:, seat] = policy.act_batch(encode(vec.layout, vec.state, policy.obs_type, horizon)[:, seat])
         vec.step(actions)
-        seen = inverse.consistent_partner_actions(state, vec.state, ego_seat, int(actions[0, ego_seat]))
-        p = inference.update(state, seen, ego_seat)
+        seen, p = inference.update_transition(state, vec.state, ego_seat, int(actions[0, ego_seat]))
         if seen.size:
             probs.append(p)
             observed.append(seen)
@@ -112,7 +110,8 @@ def calibrate(layout: str, partner: str, ego: str, episodes: int, seed: int, tem
     hypotheses = [e for e in population if e.name != partner]
     if len(hypotheses) == len(population):
         raise ValueError(f"{partner!r} is not a training partner of {layout}: nothing is left out")
-    inference = PartnerInference(layout, partners=hypotheses, cfg=cfg)
+    # The partners' observations and the transitions' recovery use the games' own horizon.
+    inference = PartnerInference(layout, partners=hypotheses, cfg=replace(cfg, horizon=horizon))
     ego_policy = registry.load(ego, layout=layout, seed=seed)
     partner_policy = registry.load(partner, layout=layout, seed=seed + 1)
     games = [(seat, seed + 1000 * seat + e) for seat in (0, 1) for e in range(episodes)]

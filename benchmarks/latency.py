@@ -9,7 +9,10 @@ executed prefix. Configs: ``realtime`` (I=5, J=2) and ``paper`` (I=10, J=5), bot
 unconditional partner (the world model's plan condition only); ``realtime_partner_composed`` and
 ``realtime_partner_joint`` plan with a partner condition as online partner inference gives one,
 its guidance composed with the plan's (eq. 3, three denoiser variants per step) or joined with it
-(``WorldConditioning.JOINT``, one). Scoring the partner's steps for the posterior is not in these
+(``WorldConditioning.JOINT``, one); ``realtime_agent`` is the last as the asynchronous
+runtime runs it (``RuntimeConfig.planner_for``), the plan a person playing with the agent waits
+for, and ``realtime_agent_fast`` an opt-in variant of it (a one-step world model, no CFG on the
+reward-to-go; not shipped). Scoring the partner's steps for the posterior is not in these
 figures: the asynchronous agent does it in a thread of its own (``BackgroundInference``). Uses the shipped
 models when present, else freshly initialised ones of the shipped configuration (latency does not
 depend on the weights; said in the output). Targets on 2 CPU cores: <= 150 ms (one tick at ~6.7
@@ -39,11 +42,22 @@ class LatencyConfig:
     sims: int                           # J
     partner: bool = False               # plan with a partner condition (as partner inference does)
     conditioning: WorldConditioning = WorldConditioning.COMPOSED
+    # The planner as the asynchronous runtime runs it (RuntimeConfig.planner_for: the real-time
+    # agent's own sampler settings and its 8 grounded actions), not the offline planner's.
+    as_runtime: bool = False
+    world_sampler_steps: int | None = None   # None: the command's --world-sampler-steps
+    proposer_guidance: float | None = None   # None: the planner's
 
 
+WARMUP_PLANS = 3
 CONFIGS = (LatencyConfig("realtime", 5, 2), LatencyConfig("paper", 10, 5),
            LatencyConfig("realtime_partner_composed", 5, 2, partner=True),
-           LatencyConfig("realtime_partner_joint", 5, 2, partner=True, conditioning=WorldConditioning.JOINT))
+           LatencyConfig("realtime_partner_joint", 5, 2, partner=True, conditioning=WorldConditioning.JOINT),
+           LatencyConfig("realtime_agent", 5, 2, partner=True, conditioning=WorldConditioning.JOINT, as_runtime=True),
+           # Opt-in, not shipped: the real-time agent with a one-step world model and no CFG on the
+           # reward-to-go (docs/agent_results.md, "A real-time plan within one tick").
+           LatencyConfig("realtime_agent_fast", 5, 2, partner=True, conditioning=WorldConditioning.JOINT,
+                         as_runtime=True, world_sampler_steps=1, proposer_guidance=1.0))
 
 
 def _models(layout: str, shipped: bool):
@@ -68,11 +82,19 @@ def measure(layout: str, repeats: int, seed: int = 0, world_sampler_steps: int |
         # A fixed training-partner id costs the world model what an inferred mix does (one id per row).
         cfg = replace(PlannerConfig(), num_candidates=c.num_candidates, sims_per_candidate=c.sims,
                       partner_mode="oracle" if c.partner else "unconditional", world_conditioning=c.conditioning,
-                      world_sampler_steps=world_sampler_steps)
+                      world_sampler_steps=c.world_sampler_steps or world_sampler_steps)
+        if c.proposer_guidance is not None:
+            cfg = replace(cfg, proposer_guidance=c.proposer_guidance)
+        if c.as_runtime:
+            cfg = RuntimeConfig().planner_for(cfg)
         # Synchronous, so that no plan of the agent's own runs beside the one being timed.
         agent = DizcoPolicy(layout, world, proposer, cfg, RuntimeConfig(synchronous=True),
                             oracle_partner=0 if c.partner else None)
-        agent.act(obs["player_0"])   # warm-up: first calls allocate and build tables
+        agent.act(obs["player_0"])
+        # Warm-up: the first plans of a config allocate and build the conv primitives of its
+        # batch shapes; with one warm-up call the first config measured carried ~2x p95.
+        for _ in range(WARMUP_PLANS):
+            agent._plan((agent._state, np.stack(agent._history), agent._t))
         times = []
         for _ in range(repeats):
             a = rng.integers(6, size=2)
@@ -89,7 +111,8 @@ def measure(layout: str, repeats: int, seed: int = 0, world_sampler_steps: int |
                      "partner_condition": c.partner, "world_conditioning": c.conditioning.value,
                      "median_ms": float(np.median(times)),
                      "p95_ms": float(np.percentile(times, 95)), "repeats": repeats,
-                     "sampler_steps": cfg.sampler.steps, "world_sampler_steps": cfg.world_sampler.steps})
+                     "sampler_steps": cfg.sampler.steps, "world_sampler_steps": cfg.world_sampler.steps,
+                     "proposer_guidance": cfg.proposer_guidance, "plan_steps": cfg.plan_steps})
     params = {"world_model": sum(p.numel() for p in world.parameters()),
               "proposer": sum(p.numel() for p in proposer.parameters())}
     return {"layout": layout, "shipped_models": shipped, "parameters": params,

@@ -5,7 +5,8 @@
         [--variant V | --baseline-variant V1 --candidate-variant V2]
 
 Each file is an ablation JSON (``benchmarks.ablations ...``, one cell per variant and partner,
-its per-episode ``returns`` and ``seeds``). Every candidate cell is paired with the baseline cell
+its per-episode ``returns`` and ``seeds``; in the real-time ablation's, the runtime mode is the
+variant). Every candidate cell is paired with the baseline cell
 of the same partner that was played on exactly the same seeds and episode count (common random
 numbers: the same kitchens, partner draws and agent seeds), episode by episode; several files per
 side pool several seed blocks (n = 16 at seed 0 plus n = 32 at seed 1000 gives n = 48). Reported:
@@ -36,10 +37,11 @@ def load_cells(paths: Sequence[str | Path], partner: str, variant: str | None = 
             doc = json.loads(Path(path).read_text())
         except (OSError, json.JSONDecodeError) as e:
             raise ValueError(f"{path}: not a readable ablation JSON ({e})") from None
-        found = [c for c in doc.get("cells", []) if c.get("partner") == partner
+        cells_of = _cells(doc)
+        found = [c for c in cells_of if c.get("partner") == partner
                  and (variant is None or c.get("variant") == variant)]
         if len(found) != 1:
-            names = sorted({c.get("variant") for c in doc.get("cells", []) if c.get("partner") == partner})
+            names = sorted({c.get("variant") for c in cells_of if c.get("partner") == partner})
             raise ValueError(f"{path}: {len(found)} cells with partner {partner!r}"
                              + (f" and variant {variant!r}" if variant else "")
                              + (f" (variants: {', '.join(map(str, names))}; pick one with --variant, or per side "
@@ -49,6 +51,14 @@ def load_cells(paths: Sequence[str | Path], partner: str, variant: str | None = 
             raise ValueError(f"{path}: the {partner!r} cell has no per-episode returns and seeds")
         cells.append({**cell, "file": str(path)})
     return cells
+
+
+def _cells(doc: dict[str, Any]) -> list[dict[str, Any]]:
+    """A document's cells: ``cells`` of the offline ablations, or the real-time ablation's ``rows``,
+    whose runtime mode (async_lookahead, sync, ...) plays the part of the variant."""
+    if "cells" in doc:
+        return doc["cells"]
+    return [{**row, "variant": row.get("mode")} for row in doc.get("rows", [])]
 
 
 def pair(baseline: list[dict[str, Any]], candidate: list[dict[str, Any]]) -> list[tuple[dict, dict]]:

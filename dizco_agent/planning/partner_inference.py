@@ -34,7 +34,7 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass
-from typing import Sequence
+from typing import NamedTuple, Sequence
 
 import numpy as np
 
@@ -55,6 +55,13 @@ class InferenceConfig:
     top_k: int = 3             # partners returned by ``mix``
     horizon: int = DEFAULT_HORIZON   # sets the urgency plane of the partners' observations
     seed: int = 0
+
+
+class ScoredStep(NamedTuple):
+    """One real step as partner inference saw it."""
+
+    actions: np.ndarray   # (k,) the partner actions that explain the transition (k = 0: skipped)
+    probs: np.ndarray     # (P, 6) every hypothesis's action distribution in the step's state
 
 
 class _ActionModel:
@@ -156,15 +163,15 @@ class PartnerInference:
         return probs
 
     def update_transition(self, state: EngineState, next_state: EngineState, ego_seat: int,
-                          ego_action: int | None = None) -> np.ndarray:
+                          ego_action: int | None = None) -> ScoredStep:
         """Add one real step, recovering the partner's action from ``state -> next_state``.
 
         Returns the partner actions that explain the transition (empty: the step was skipped,
-        though the stateful models still saw ``state``).
+        though the stateful models still saw ``state``) and the (P, 6) distributions they were
+        scored with.
         """
         actions = self._inverse.consistent_partner_actions(state, next_state, ego_seat, ego_action)
-        self.update(state, actions, ego_seat)
-        return actions
+        return ScoredStep(actions, self.update(state, actions, ego_seat))
 
     def log_likelihood(self) -> np.ndarray:
         """(P,) summed log-likelihood of the kept evidence under each partner."""

@@ -66,3 +66,22 @@ def test_each_side_may_name_its_own_variant(tmp_path, capsys):
     assert pd.main(["--baseline", base, "--candidate", cand, "--baseline-variant", "learned / grounded",
                     "--candidate-variant", "engine / grounded", "--json", str(out)]) == 0
     assert json.loads(out.read_text())["pooled"]["difference"] == pytest.approx(10.0)
+
+
+def test_reads_the_real_time_rows_with_their_mode_as_the_variant(tmp_path):
+    seeds = {"agent": [0, 2], "partner": [1, 3], "env": "seed + 100 * episode + seat"}
+
+    def realtime(path, by_mode):
+        rows = [{"mode": m, "partner": "bc_train", "returns": r, "seeds": seeds} for m, r in by_mode.items()]
+        path.write_text(json.dumps({"ablation": "realtime", "rows": rows}))
+        return str(path)
+
+    base = realtime(tmp_path / "b.json", {"async_lookahead": [0, 20], "sync": [40, 40]})
+    cand = realtime(tmp_path / "c.json", {"async_lookahead": [20, 20]})
+    with pytest.raises(ValueError, match="variants: async_lookahead, sync"):
+        pd.load_cells([base], "bc_train")
+    pairs = pd.pair(pd.load_cells([base], "bc_train", "async_lookahead"), pd.load_cells([cand], "bc_train"))
+    assert pd.paired_stats(pairs)["difference"] == pytest.approx(10.0)
+    shipped = "benchmarks/results/ablation_realtime_bc_train_virtual2_counter_circuit.json"
+    (cell,) = pd.load_cells([shipped], "bc_train")
+    assert cell["variant"] == "async_lookahead" and len(cell["returns"]) == 16
