@@ -2,6 +2,7 @@
 
     dizco play --layout counter_circuit --partner dizco
     dizco play --partner human_proxy --record games/ --fps 6.7 --horizon 400
+    dizco play --partner dizco --world-sampler-steps 1 --proposer-guidance 1   # the fast planner
 
 Open the printed address; arrow keys (or WASD) move, space interacts, a tick without a key is
 STAY. The partner is loaded before the server starts, so a name that cannot be played fails here
@@ -44,20 +45,35 @@ def build_parser() -> argparse.ArgumentParser:
     # ~260-280 to ~400-475 ms median on 2 cores (real-time ablation with bc_train, n = 8: 67.5 vs
     # 35.0 on counter circuit, 35.0 vs 15.0 on multi-strategy, --threads 1 vs 2).
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads of the agents (default 1)")
+    # Opt-in, for --partner dizco: the fast real-time planner (--world-sampler-steps 1
+    # --proposer-guidance 1) plans within a tick (~130 ms in play instead of ~260); with bc_train it
+    # scored +20 / +28 on the virtual clock and -2.5 / +22.5 on the wall clock against the shipped
+    # one (docs/agent_results.md, "A real-time plan within one tick"), so it is not the default.
+    p.add_argument("--world-sampler-steps", type=int, default=None,
+                   help="DiZCo's world-model sampler steps (default: the shipped planner's)")
+    p.add_argument("--proposer-guidance", type=float, default=None,
+                   help="DiZCo's CFG weight on the reward-to-go (default: the shipped planner's)")
     return p
+
+
+def dizco_settings(args: argparse.Namespace) -> dict[str, Any]:
+    """The DiZCo planner fields the command line sets (none: the shipped planner)."""
+    given = {"world_sampler_steps": args.world_sampler_steps, "proposer_guidance": args.proposer_guidance}
+    return {k: v for k, v in given.items() if v is not None}
 
 
 class _FirstThenFresh:
     """The partner loaded to validate the name plays the first game; later games get fresh ones."""
 
-    def __init__(self, name: str, layout: str, agent: str, first: Any):
+    def __init__(self, name: str, layout: str, agent: str, first: Any, settings: dict[str, Any] | None = None):
         self.name, self.layout, self.agent, self._first = name, layout, agent, first
+        self.settings = settings or {}
 
     def __call__(self, agent: str, seed: int) -> Any:
         if self._first is not None and agent == self.agent:
             first, self._first = self._first, None
             return first
-        return load_partner(self.name, self.layout, agent, seed)
+        return load_partner(self.name, self.layout, agent, seed, self.settings)
 
 
 async def _serve(app, host: str, port: int) -> None:
@@ -97,18 +113,19 @@ def main(argv: list[str] | None = None) -> int:
         game = GameConfig(layout=args.layout, horizon=args.horizon, fps=args.fps, human_seat=args.human_seat,
                           agent_budget_ms=args.agent_budget_ms, seed=args.seed)
         agent = "player_1" if args.human_seat == "player_0" else "player_0"
-        first = load_partner(args.partner, args.layout, agent, args.seed)
+        settings = dizco_settings(args)
+        first = load_partner(args.partner, args.layout, agent, args.seed, settings)
     except PartnerUnavailable as e:
         print(f"dizco play: {e}", file=sys.stderr)
         return 2
-    except ValueError as e:   # unknown layout, bad fps or horizon
+    except ValueError as e:   # unknown layout, bad fps, horizon or planner setting
         print(f"dizco play: {e}", file=sys.stderr)
         return 2
     if not _is_loopback(args.host):
         print(f"dizco play: warning: serving on {args.host}, reachable from other machines", file=sys.stderr)
     config = ServerConfig(game=game, partner=args.partner, record_dir=args.record, max_games=args.max_games,
                           async_partner=args.async_partner)
-    app = create_app(config, _FirstThenFresh(args.partner, args.layout, agent, first))
+    app = create_app(config, _FirstThenFresh(args.partner, args.layout, agent, first, settings))
     try:
         asyncio.run(_serve(app, args.host, args.port))
     except KeyboardInterrupt:

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import importlib
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 from baselines import registry
 
@@ -51,14 +51,19 @@ def _unavailable(name: str, layout: str, why: str) -> PartnerUnavailable:
                               f"Available partners: {', '.join(available_partners(layout))}")
 
 
-def load_partner(name: str, layout: str, agent: str, seed: int = 0) -> Any:
-    """A fresh policy named ``name`` to play seat ``agent`` (one per game: policies keep state)."""
+def load_partner(name: str, layout: str, agent: str, seed: int = 0,
+                 dizco_settings: Mapping[str, Any] | None = None) -> Any:
+    """A fresh policy named ``name`` to play seat ``agent`` (one per game: policies keep state).
+
+    ``dizco_settings``: DiZCo planner / runtime fields set for this agent (``from_pretrained``'s
+    overrides, e.g. ``world_sampler_steps=1``); an error for any other partner."""
+    settings = dict(dizco_settings or {})
     if name == DIZCO:
         cls = _dizco_class()
         if cls is None:
             raise _unavailable(name, layout, f"{DIZCO_MODULE}.{DIZCO_CLASS} is not importable")
         try:
-            policy = cls.from_pretrained(layout, agent=agent)
+            policy = cls.from_pretrained(layout, agent=agent, **settings)
         except FileNotFoundError as e:
             raise _unavailable(name, layout, f"its models are not shipped ({e})") from None
         if hasattr(policy, "seed"):
@@ -66,4 +71,6 @@ def load_partner(name: str, layout: str, agent: str, seed: int = 0) -> Any:
         return policy
     if name not in registry.available(layout):
         raise _unavailable(name, layout, "no such shipped policy")
+    if settings:
+        raise ValueError(f"planner settings {sorted(settings)} apply to {DIZCO!r} only, not to {name!r}")
     return registry.load(name, layout, agent=agent, seed=seed)

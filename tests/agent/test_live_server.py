@@ -206,8 +206,10 @@ def test_dizco_is_loaded_as_a_planning_agent_behind_the_queue(monkeypatch):
             self.runtime = AgentRuntime(lambda ctx: [2, 2, 2])
 
         @classmethod
-        def from_pretrained(cls, layout, agent="player_0"):
-            return cls(agent)
+        def from_pretrained(cls, layout, agent="player_0", **overrides):
+            made = cls(agent)
+            made.overrides = overrides
+            return made
 
         def seed(self, seed):
             self.seeded = seed
@@ -218,9 +220,27 @@ def test_dizco_is_loaded_as_a_planning_agent_behind_the_queue(monkeypatch):
     monkeypatch.setattr(partners, "_dizco_class", lambda: FakeDizco)
     monkeypatch.setattr(partners, "_dizco_shipped", lambda layout: True)
     policy = partners.load_partner("dizco", "counter_circuit", "player_1", seed=7)
-    assert policy.agent == "player_1" and policy.seeded == 7
+    assert policy.agent == "player_1" and policy.seeded == 7 and policy.overrides == {}
     assert isinstance(make_seat(policy), RuntimeSeat)
     assert partners.available_partners("counter_circuit")[0] == "dizco"
+    # the command line's planner settings reach every game's DiZCo, the first and the fresh ones
+    served = {}
+
+    async def fake_serve(app, host, port):
+        served["app"] = app
+
+    monkeypatch.setattr(cli, "_serve", fake_serve)
+    assert cli.main(["--partner", "dizco", "--world-sampler-steps", "1", "--proposer-guidance", "1"]) == 0
+    factory = served["app"][STATE].factory
+    for _ in range(2):
+        assert factory("player_1", 3).overrides == {"world_sampler_steps": 1, "proposer_guidance": 1.0}
+
+
+def test_planner_settings_are_refused_for_other_partners(capsys):
+    with pytest.raises(ValueError, match=r"planner settings \['world_sampler_steps'\] apply to 'dizco' only"):
+        partners.load_partner("scripted_lazy", "counter_circuit", "player_1", dizco_settings={"world_sampler_steps": 1})
+    assert cli.main(["--partner", "scripted_lazy", "--proposer-guidance", "1"]) == 2
+    assert "apply to 'dizco' only, not to 'scripted_lazy'" in capsys.readouterr().err
 
 
 def test_cli_builds_the_server_from_its_flags(monkeypatch):
