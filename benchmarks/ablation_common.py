@@ -26,9 +26,9 @@ import torch
 from baselines import registry
 from baselines.evaluate import play_pair
 from baselines.policy import Policy
-from dizco_agent.config import (PlannerConfig, ProposerConfig, RuntimeConfig, ValueConfig, WorldConditioning,
-                                WorldModelConfig)
+from dizco_agent.config import PlannerConfig, ProposerConfig, ValueConfig, WorldConditioning, WorldModelConfig
 from dizco_agent.policy import CHECKPOINTS, DizcoPolicy, pick_device
+from dizco_agent.runtime_config import RuntimeConfig
 
 RESULTS = Path(__file__).resolve().parent / "results"
 HELD_OUT = tuple(registry.HELD_OUT)                 # human_proxy, scripted_human_like

@@ -29,7 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from baselines import registry
-from dizco_agent.config import PlannerConfig, RuntimeConfig
+from dizco_agent.config import PlannerConfig
+from dizco_agent.runtime_config import RuntimeConfig
 from dizco_envs.overcooked.observations import encode
 from dizco_envs.overcooked.vector import OvercookedVectorEnv
 

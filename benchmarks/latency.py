@@ -31,9 +31,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from dizco_agent.config import PlannerConfig, ProposerConfig, RuntimeConfig, WorldConditioning, WorldModelConfig
+from dizco_agent.config import PlannerConfig, ProposerConfig, WorldConditioning, WorldModelConfig
 from dizco_agent.policy import CHECKPOINTS, DizcoPolicy
+from dizco_agent.runtime_config import RuntimeConfig
 from dizco_envs import overcooked_v0
+
 
 @dataclass(frozen=True)
 class LatencyConfig:

@@ -35,12 +35,13 @@ from dizco_envs.overcooked.lossless import encode_lossless
 from dizco_envs.overcooked.observations import ObsType
 from dizco_envs.overcooked_v0 import AGENTS
 
-from .config import PartnerMode, PlannerConfig, RuntimeConfig, WorldConditioning, planner_and_runtime
+from .config import PartnerMode, PlannerConfig, WorldConditioning
 from .dataset import dynamic_planes, full_planes
 from .planning.inverse_dynamics import InverseDynamics
 from .planning.reward import PlaneReward, planner_reward
 from .planning.search import PartnerCondition, search
 from .runtime import AgentRuntime
+from .runtime_config import RuntimeConfig, planner_and_runtime
 
 CHECKPOINTS = Path(__file__).resolve().parent / "checkpoints"
 

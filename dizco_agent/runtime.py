@@ -37,7 +37,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from .config import RuntimeConfig
+from .runtime_config import RuntimeConfig
 
 Planner = Callable[[Any], Sequence[int]]   # observation (or context) -> planned action ids
 

@@ -26,8 +26,8 @@ from dizco_envs.overcooked.layouts import load_layout
 from dizco_envs.overcooked.observations import ObsType
 from dizco_envs.overcooked_v0 import AGENTS, parallel_env
 
-from ..config import RuntimeConfig
 from ..runtime import AgentRuntime
+from ..runtime_config import RuntimeConfig
 
 STAY = int(Action.STAY)
 PLAN_SHOWN = 8   # planned steps sent to the page each tick

@@ -33,9 +33,10 @@ from dizco_envs.overcooked.layouts import load_layout
 from dizco_envs.overcooked.observations import ObsType
 from dizco_envs.overcooked_v0 import AGENTS
 
-from ..config import PlannerConfig, RuntimeConfig, planner_and_runtime
+from ..config import PlannerConfig
 from ..policy import CHECKPOINTS, LearnedProposer, pick_device
 from ..runtime import AgentRuntime
+from ..runtime_config import RuntimeConfig, planner_and_runtime
 
 # H_plan of the proposer alone unless overridden. Picked with the training partner bc_train only
 # (16 episodes per seat, the DAgger-fine-tuned proposers): counter circuit 82.5 at 2 -> 86.9 at 1,

@@ -7,10 +7,10 @@ import time
 
 from aiohttp.test_utils import TestClient
 
-from dizco_agent.config import RuntimeConfig
 from dizco_agent.live.server import ServerConfig, create_app
 from dizco_agent.live.session import GameConfig
 from dizco_agent.runtime import AgentRuntime
+from dizco_agent.runtime_config import RuntimeConfig
 
 FAST = GameConfig(horizon=12, fps=60.0)
 

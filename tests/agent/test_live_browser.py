@@ -15,10 +15,10 @@ from pathlib import Path
 
 import pytest
 
-from dizco_agent.config import RuntimeConfig
 from dizco_agent.live.server import BackgroundServer, ServerConfig, create_app
 from dizco_agent.live.session import GameConfig
 from dizco_agent.runtime import AgentRuntime
+from dizco_agent.runtime_config import RuntimeConfig
 
 CHROMIUM = os.environ.get("DIZCO_CHROMIUM", "/usr/bin/chromium")
 CHROMEDRIVER = os.environ.get("DIZCO_CHROMEDRIVER", "/usr/bin/chromedriver")

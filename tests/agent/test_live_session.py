@@ -6,9 +6,9 @@ import time
 
 import pytest
 
-from dizco_agent.config import RuntimeConfig
 from dizco_agent.live.session import DirectSeat, GameConfig, GameSession, RuntimeSeat, make_seat
 from dizco_agent.runtime import AgentRuntime
+from dizco_agent.runtime_config import RuntimeConfig
 from tests.agent.live_stubs import Broken, Const, Scripted
 
 

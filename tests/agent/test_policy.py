@@ -6,10 +6,11 @@ import pytest
 import torch
 
 from baselines import registry
-from dizco_agent.config import PartnerMode, PlannerConfig, ProposerConfig, RuntimeConfig, WorldModelConfig
+from dizco_agent.config import PartnerMode, PlannerConfig, ProposerConfig, WorldModelConfig
 from dizco_agent.models.proposer import ActionProposer
 from dizco_agent.models.world_model import WorldModel
 from dizco_agent.policy import DizcoPolicy
+from dizco_agent.runtime_config import RuntimeConfig
 from dizco_envs import overcooked_v0
 from dizco_envs.overcooked.decode import decode_lossless_checked
 

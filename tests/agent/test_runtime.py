@@ -6,8 +6,8 @@ import time
 
 import pytest
 
-from dizco_agent.config import RuntimeConfig
 from dizco_agent.runtime import ActionQueue, AgentRuntime
+from dizco_agent.runtime_config import RuntimeConfig
 
 
 def test_queue_replaces_whole_and_is_bounded():

@@ -13,7 +13,8 @@ import torch
 
 from baselines import registry
 from benchmarks import ablation_common, ablations
-from dizco_agent.config import PlannerConfig, RuntimeConfig, SamplerConfig
+from dizco_agent.config import PlannerConfig, SamplerConfig
+from dizco_agent.runtime_config import RuntimeConfig
 
 TINY = ["--untrained-tiny", "--layout", "counter_circuit"]
 PLAY = TINY + ["--episodes", "1", "--steps", "12", "--num-candidates", "2", "--sims", "1", "--plan-steps", "4",

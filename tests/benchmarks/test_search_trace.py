@@ -5,10 +5,11 @@ import pytest
 import torch
 
 from benchmarks import search_trace
-from dizco_agent.config import PlannerConfig, ProposerConfig, RuntimeConfig, WorldModelConfig
+from dizco_agent.config import PlannerConfig, ProposerConfig, WorldModelConfig
 from dizco_agent.models.proposer import ActionProposer
 from dizco_agent.models.world_model import WorldModel
 from dizco_agent.policy import DizcoPolicy
+from dizco_agent.runtime_config import RuntimeConfig
 
 
 def _tiny(layout="counter_circuit"):

@@ -1,0 +1,96 @@
+"""The asynchronous runtime's knobs (paper section 4.2, appendix B) and how a flat set of DiZCo
+overrides splits between them and the planner's (``dizco_agent.config.PlannerConfig``)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+from typing import Any
+
+from .config import PlannerConfig
+
+
+@dataclass(frozen=True)
+class RuntimeConfig:
+    """The asynchronous action queue (paper section 4.2, appendix B)."""
+
+    queue_size: int = 32               # H_fixed actions at most
+    # Re-plan when fewer actions than this remain. 8 (= async_plan_steps) re-plans as soon as a
+    # plan lands, so each plays only the 1-2 ticks the next one takes, as the synchronous agent
+    # re-plans every 1-2 steps; at 4 each plan played ~5 steps open-loop. With lookahead, vs the
+    # training partner bc_train (real-time ablation, counter circuit, n = 10 over seeds 0 and 7):
+    # 38.0 at 8, 15.0 at 4 (n = 4); without lookahead 20.0 at 8. A landed plan fills the queue
+    # to 8, so the next starts one tick later; at 16 it starts at once (173 plans per episode
+    # instead of 128), for no gain: with the joint world condition, n = 8, 65.0 vs 67.5 at 8.
+    replan_threshold: int = 8
+    synchronous: bool = False          # True: plan in the caller's thread (offline evaluation)
+    fallback_action: int = 4           # STAY when the queue is empty
+    # Actions grounded per plan when asynchronous (PlannerConfig.plan_steps when synchronous). A
+    # plan arrives one or two ticks after it was started and those steps are dropped, so with
+    # plan_steps = 2 nearly nothing was left to play (real-time ablation: 99.9% of ticks were
+    # underruns, team reward 0). It must exceed the planner latency in ticks; the paper's H_plan = 8.
+    async_plan_steps: int = 8
+    # Asynchronous only: plan from where the queue will have taken the ego by the time the plan
+    # lands (the real engine stepped with the queued actions the planner is expected to take,
+    # the partner repeating its last action), and keep those actions instead of dropping the
+    # plan's first steps. Without it, a plan made for tick t is played from t + latency: its
+    # first steps are dropped and the rest assume an ego that did them, which it did not.
+    lookahead: bool = True
+    # Asynchronous only: the planner's sampler takes this many steps (proposer and world model;
+    # None: PlannerConfig.sampler.steps, as offline). A plan lands about two ticks after the state
+    # it was made from (~260 ms in play on one thread with 4 steps, ~210 ms with 2), and with 2
+    # steps the proposer's first action is the data expert's more often (held-out windows,
+    # benchmarks.proposer_agreement: counter circuit 88.2% -> 91.2%, multi-strategy 87.4% ->
+    # 89.6%). But with bc_train in real time (real-time ablation, --sampler-steps 2, n = 8, the
+    # shipped row's seeds) counter circuit scored 37.5 +- 40.5 against 67.5 +- 34.6 with 4 steps,
+    # so None by the rule fixed before the run (2 if above the shipped real-time agent on both
+    # layouts; multi-strategy was not run). Offline, 2 steps: -17.5 +- 7.0 (CC), -8.8 +- 6.3 (MS).
+    async_sampler_steps: int | None = None
+    # Asynchronous semantics on a virtual clock (evaluation only, never live play): each plan is
+    # made in the caller's thread and lands exactly this many ticks after it started, as a plan of
+    # that latency lands in real time. The game waits for it, so a game is reproducible from its
+    # seeds and does not depend on the machine's speed or load: real-time variants can then be
+    # compared on many paired episodes, run side by side, where a wall-clock run needs an idle
+    # machine and its n = 8 has a standard error of ~14. None: plans run in a background thread.
+    simulated_latency: int | None = None
+
+    def __post_init__(self):
+        if self.async_sampler_steps is not None and self.async_sampler_steps < 1:
+            raise ValueError(f"async_sampler_steps must be None or >= 1, got {self.async_sampler_steps}")
+        if self.simulated_latency is not None and (self.simulated_latency < 1 or self.synchronous):
+            raise ValueError(f"simulated_latency must be None or >= 1 ticks, and the runtime asynchronous; got "
+                             f"simulated_latency={self.simulated_latency}, synchronous={self.synchronous}")
+
+    @property
+    def threaded(self) -> bool:
+        """Whether plans (and partner inference) run in threads of their own: asynchronous on the
+        wall clock. Synchronous and virtual-clock runtimes compute in the caller's thread."""
+        return not self.synchronous and self.simulated_latency is None
+
+    def planner_for(self, planner: PlannerConfig) -> PlannerConfig:
+        """``planner`` as this runtime runs it: synchronous, unchanged; asynchronous, each plan
+        grounds at least ``async_plan_steps`` actions (at most H) and the sampler takes
+        ``async_sampler_steps`` when set. Every planner (DiZCo's search, the proposer alone) reads
+        its ``plan_steps`` from the result, so the two runtimes differ in one place."""
+        if self.synchronous:
+            return planner
+        changes: dict[str, Any] = {}
+        steps = min(planner.horizon, max(planner.plan_steps, self.async_plan_steps))
+        if steps != planner.plan_steps:
+            changes["plan_steps"] = steps
+        if self.async_sampler_steps is not None:
+            changes["sampler"] = replace(planner.sampler, steps=self.async_sampler_steps)
+        return replace(planner, **changes) if changes else planner
+
+
+def planner_and_runtime(overrides: dict[str, Any], extra: tuple[str, ...] = (),
+                        what: str = "DiZCo setting") -> tuple[PlannerConfig, RuntimeConfig]:
+    """Split keyword overrides into a PlannerConfig and a RuntimeConfig (``extra`` names are
+    allowed and left to the caller); an unknown name is an error that lists the valid ones."""
+    planner_fields = {f.name for f in fields(PlannerConfig)}
+    runtime_fields = {f.name for f in fields(RuntimeConfig)}
+    unknown = set(overrides) - planner_fields - runtime_fields - set(extra)
+    if unknown:
+        raise ValueError(f"unknown {what}(s) {sorted(unknown)}; planner: {sorted(planner_fields)}, "
+                         f"runtime: {sorted(runtime_fields)}")
+    planner = replace(PlannerConfig(), **{k: v for k, v in overrides.items() if k in planner_fields})
+    runtime = replace(RuntimeConfig(), **{k: v for k, v in overrides.items() if k in runtime_fields})
+    return planner, runtime
