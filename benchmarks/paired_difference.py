@@ -6,10 +6,10 @@
 
 Each file is an ablation JSON (``benchmarks.ablations ...``, one cell per variant and partner,
 its per-episode ``returns`` and ``seeds``; in the real-time ablation's, the runtime mode is the
-variant). Every candidate cell is paired with the baseline cell
-of the same partner that was played on exactly the same seeds and episode count (common random
-numbers: the same kitchens, partner draws and agent seeds), episode by episode; several files per
-side pool several seed blocks (n = 16 at seed 0 plus n = 32 at seed 1000 gives n = 48). Reported:
+variant). Every candidate cell is paired with the baseline cell of the same partner and layout
+that was played on exactly the same seeds and episode count (common random numbers: the same
+kitchens, partner draws and agent seeds), episode by episode; several files per side pool several
+seed blocks (n = 16 at seed 0 plus n = 32 at seed 1000 gives n = 48), or both layouts. Reported:
 each side's mean, the mean paired difference and its standard error (std of the differences over
 sqrt(n)). Why paired: over the same episodes most of the variance (the partner's draws, the
 kitchen's luck) is shared, so the standard error of the difference is far below that of either
@@ -49,7 +49,9 @@ def load_cells(paths: Sequence[str | Path], partner: str, variant: str | None = 
         cell = found[0]
         if "returns" not in cell or "seeds" not in cell:
             raise ValueError(f"{path}: the {partner!r} cell has no per-episode returns and seeds")
-        cells.append({**cell, "file": str(path)})
+        # The layout goes with the cell: both layouts' runs share their seeds, and pairing a
+        # counter circuit episode with a multi-strategy one would compare nothing.
+        cells.append({**cell, "layout": doc.get("layout"), "file": str(path)})
     return cells
 
 
@@ -62,13 +64,17 @@ def _cells(doc: dict[str, Any]) -> list[dict[str, Any]]:
 
 
 def pair(baseline: list[dict[str, Any]], candidate: list[dict[str, Any]]) -> list[tuple[dict, dict]]:
-    """Each candidate cell with the baseline cell of the same seeds and episode count."""
+    """Each candidate cell with the baseline cell of the same layout, seeds and episode count."""
     out = []
     for c in candidate:
-        match = [b for b in baseline if b["seeds"] == c["seeds"] and len(b["returns"]) == len(c["returns"])]
+        match = [b for b in baseline if b["layout"] == c["layout"] and b["seeds"] == c["seeds"]
+                 and len(b["returns"]) == len(c["returns"])]
         if not match:
-            raise ValueError(f"{c['file']}: no baseline cell was played on its seeds {c['seeds']} "
-                             f"({len(c['returns'])} episodes); pairing needs the same episodes")
+            raise ValueError(f"{c['file']}: no baseline cell was played on its layout {c['layout']!r} and seeds "
+                             f"{c['seeds']} ({len(c['returns'])} episodes); pairing needs the same episodes")
+        if len(match) > 1:
+            raise ValueError(f"{c['file']}: {len(match)} baseline cells ({', '.join(b['file'] for b in match)}) "
+                             "were played on its layout and seeds; pass one per block")
         out.append((match[0], c))
     return out
 

@@ -9,11 +9,11 @@ import pytest
 from benchmarks import paired_difference as pd
 
 
-def _ablation(path, returns, seed, partner="bc_train", variant="learned / grounded"):
+def _ablation(path, returns, seed, partner="bc_train", variant="learned / grounded", layout="counter_circuit"):
     seeds = {"agent": [seed, seed + 2], "partner": [seed + 1, seed + 3], "env": [seed, seed + 1]}
     cell = {"variant": variant, "partner": partner, "mean": float(np.mean(returns)), "returns": list(returns),
             "seeds": seeds}
-    path.write_text(json.dumps({"ablation": "search_rule", "cells": [cell]}))
+    path.write_text(json.dumps({"ablation": "search_rule", "layout": layout, "cells": [cell]}))
     return str(path)
 
 
@@ -33,11 +33,28 @@ def test_pairs_blocks_by_seed_and_pools_them(tmp_path, capsys):
     assert "pooled" in capsys.readouterr().out
 
 
+def test_pairs_by_layout_where_both_layouts_share_their_seeds(tmp_path, capsys):
+    base = [_ablation(tmp_path / "b_cc.json", [10, 20], 0), _ablation(tmp_path / "b_ms.json", [50, 50], 0,
+                                                                       layout="multi_strategy")]
+    cand = [_ablation(tmp_path / "c_ms.json", [60, 40], 0, layout="multi_strategy"),
+            _ablation(tmp_path / "c_cc.json", [30, 40], 0)]
+    out = tmp_path / "paired.json"
+    assert pd.main(["--baseline", *base, "--candidate", *cand, "--json", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert [(b["baseline"][-9:], b["difference"]) for b in doc["blocks"]] == [("b_ms.json", 0.0), ("b_cc.json", 20.0)]
+    assert doc["pooled"]["difference"] == pytest.approx(np.mean([10, -10, 20, 20]))
+    assert pd.main(["--baseline", *base, base[0], "--candidate", *cand]) == 2
+    assert "2 baseline cells" in capsys.readouterr().err
+    wrong = _ablation(tmp_path / "c_other.json", [30, 40], 0, layout="multi_strategy")
+    assert pd.main(["--baseline", base[0], "--candidate", wrong]) == 2
+    assert "its layout 'multi_strategy'" in capsys.readouterr().err
+
+
 def test_refuses_what_cannot_be_paired(tmp_path, capsys):
     base = _ablation(tmp_path / "b.json", [10, 20], 0)
     other_seed = _ablation(tmp_path / "c.json", [10, 20], 7)
     assert pd.main(["--baseline", base, "--candidate", other_seed]) == 2
-    assert "no baseline cell was played on its seeds" in capsys.readouterr().err
+    assert "no baseline cell was played on its layout 'counter_circuit' and seeds" in capsys.readouterr().err
     fewer = _ablation(tmp_path / "f.json", [10], 0)
     assert pd.main(["--baseline", base, "--candidate", fewer]) == 2
     assert "same episodes" in capsys.readouterr().err
