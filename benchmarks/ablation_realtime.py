@@ -25,6 +25,7 @@ import argparse
 import time
 from dataclasses import asdict
 from pathlib import Path
+from typing import Any, Callable
 
 import numpy as np
 
@@ -51,9 +52,23 @@ def add_realtime(p: argparse.ArgumentParser) -> None:
     p.add_argument("--async-sampler-steps", type=int, default=RuntimeConfig().async_sampler_steps,
                    help="sampler steps of the asynchronous modes' planner (default: the runtime's; "
                         "the synchronous mode keeps --sampler-steps)")
+    p.add_argument("--async-world-sampler-steps", type=_none_or(int), default=RuntimeConfig().async_world_sampler_steps,
+                   help="world-model sampler steps of the asynchronous modes' planner (default: the runtime's; "
+                        "'none': the planner's, --world-sampler-steps)")
+    p.add_argument("--async-proposer-guidance", type=_none_or(float), default=RuntimeConfig().async_proposer_guidance,
+                   help="the asynchronous modes' CFG weight on the reward-to-go (default: the runtime's; "
+                        "'none': the planner's, --proposer-guidance)")
     p.add_argument("--simulated-latency", type=int, default=None, metavar="K",
                    help="play the asynchronous modes on a virtual clock: each plan lands exactly K ticks "
                         "after it started (reproducible; no wall clock)")
+
+
+def _none_or(kind: type) -> Callable[[str], Any]:
+    """An argparse type: ``kind``, or None for 'none' (a runtime field left to the planner)."""
+    def parse(text: str) -> Any:
+        return None if text.lower() == "none" else kind(text)
+    parse.__name__ = kind.__name__   # argparse names the type in its error message
+    return parse
 
 
 def play_episode(agent, partner, layout: str, steps: int, seed: int, agent_seat: int, period: float | None) -> dict:
@@ -96,6 +111,8 @@ def run_mode(models: Models, args: argparse.Namespace, planner: PlannerConfig, m
     variant = Variant(planner, hypotheses=hypotheses_for(args.layout, planner))
     runtime = RuntimeConfig(synchronous=mode == "sync", replan_threshold=args.replan_threshold,
                             lookahead=mode == "async_lookahead", async_sampler_steps=args.async_sampler_steps,
+                            async_world_sampler_steps=args.async_world_sampler_steps,
+                            async_proposer_guidance=args.async_proposer_guidance,
                             simulated_latency=None if mode == "sync" else args.simulated_latency)
     virtual = runtime.simulated_latency is not None
     period = None if mode == "sync" or virtual else 1.0 / args.fps

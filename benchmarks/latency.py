@@ -10,10 +10,10 @@ unconditional partner (the world model's plan condition only); ``realtime_partne
 ``realtime_partner_joint`` plan with a partner condition as online partner inference gives one,
 its guidance composed with the plan's (eq. 3, three denoiser variants per step) or joined with it
 (``WorldConditioning.JOINT``, one); ``realtime_agent`` is the last as the asynchronous
-runtime runs it (``RuntimeConfig.planner_for``), the plan a person playing with the agent waits
-for, and ``realtime_agent_fast`` an opt-in variant of it (a one-step world model, no CFG on the
-reward-to-go; not shipped). Scoring the partner's steps for the posterior is not in these
-figures: the asynchronous agent does it in a thread of its own (``BackgroundInference``). Uses the shipped
+runtime runs it (``RuntimeConfig.planner_for``: a one-step world model, no CFG on the
+reward-to-go, 8 grounded actions), the plan a person playing with the agent waits for. Scoring
+the partner's steps for the posterior is not in these figures: the asynchronous agent does it in
+a thread of its own (``BackgroundInference``). Uses the shipped
 models when present, else freshly initialised ones of the shipped configuration (latency does not
 depend on the weights; said in the output). Targets on 2 CPU cores: <= 150 ms (one tick at ~6.7
 steps/s) and <= 600 ms.
@@ -47,19 +47,13 @@ class LatencyConfig:
     # The planner as the asynchronous runtime runs it (RuntimeConfig.planner_for: the real-time
     # agent's own sampler settings and its 8 grounded actions), not the offline planner's.
     as_runtime: bool = False
-    world_sampler_steps: int | None = None   # None: the command's --world-sampler-steps
-    proposer_guidance: float | None = None   # None: the planner's
 
 
 WARMUP_PLANS = 3
 CONFIGS = (LatencyConfig("realtime", 5, 2), LatencyConfig("paper", 10, 5),
            LatencyConfig("realtime_partner_composed", 5, 2, partner=True),
            LatencyConfig("realtime_partner_joint", 5, 2, partner=True, conditioning=WorldConditioning.JOINT),
-           LatencyConfig("realtime_agent", 5, 2, partner=True, conditioning=WorldConditioning.JOINT, as_runtime=True),
-           # Opt-in, not shipped: the real-time agent with a one-step world model and no CFG on the
-           # reward-to-go (docs/agent_results.md, "A real-time plan within one tick").
-           LatencyConfig("realtime_agent_fast", 5, 2, partner=True, conditioning=WorldConditioning.JOINT,
-                         as_runtime=True, world_sampler_steps=1, proposer_guidance=1.0))
+           LatencyConfig("realtime_agent", 5, 2, partner=True, conditioning=WorldConditioning.JOINT, as_runtime=True))
 
 
 def _models(layout: str, shipped: bool):
@@ -84,9 +78,7 @@ def measure(layout: str, repeats: int, seed: int = 0, world_sampler_steps: int |
         # A fixed training-partner id costs the world model what an inferred mix does (one id per row).
         cfg = replace(PlannerConfig(), num_candidates=c.num_candidates, sims_per_candidate=c.sims,
                       partner_mode="oracle" if c.partner else "unconditional", world_conditioning=c.conditioning,
-                      world_sampler_steps=c.world_sampler_steps or world_sampler_steps)
-        if c.proposer_guidance is not None:
-            cfg = replace(cfg, proposer_guidance=c.proposer_guidance)
+                      world_sampler_steps=world_sampler_steps)
         if c.as_runtime:
             cfg = RuntimeConfig().planner_for(cfg)
         # Synchronous, so that no plan of the agent's own runs beside the one being timed.

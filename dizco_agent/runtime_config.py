@@ -44,6 +44,18 @@ class RuntimeConfig:
     # so None by the rule fixed before the run (2 if above the shipped real-time agent on both
     # layouts; multi-strategy was not run). Offline, 2 steps: -17.5 +- 7.0 (CC), -8.8 +- 6.3 (MS).
     async_sampler_steps: int | None = None
+    # Asynchronous only: the world model's sampler steps and the proposer's CFG weight on the
+    # reward-to-go (None: the planner's, as offline). The real-time plan then takes ~90 ms
+    # instead of ~145 (latency benchmark) and ~110 ms in play instead of ~200, so it lands within
+    # a tick. With bc_train (real-time ablation, --modes async_lookahead), by a rule fixed before
+    # the runs: on the virtual clock at its own one tick 77.5 / 73.8 against 4 steps and 1.5 at
+    # their two ticks 57.5 / 46.2 (n = 16, paired +20.0 +- 9.7 / +27.5 +- 7.3); on the wall clock,
+    # both in the same hour on new seeds (--seed 1000, n = 16 per layout), 86.2 / 61.2 against
+    # 68.8 / 55.0, paired +17.5 +- 6.3 / +6.2 +- 8.3, pooled +11.9 +- 5.2 (n = 32). Offline they
+    # stay 4 and 1.5 (PlannerConfig: one step lost 15.0 +- 7.6 on multi-strategy, no CFG 3.8 +-
+    # 5.5 on counter circuit). The proposer-alone agent's real-time plans sample without CFG too.
+    async_world_sampler_steps: int | None = 1
+    async_proposer_guidance: float | None = 1.0
     # Asynchronous semantics on a virtual clock (evaluation only, never live play): each plan is
     # made in the caller's thread and lands exactly this many ticks after it started, as a plan of
     # that latency lands in real time. The game waits for it, so a game is reproducible from its
@@ -53,8 +65,11 @@ class RuntimeConfig:
     simulated_latency: int | None = None
 
     def __post_init__(self):
-        if self.async_sampler_steps is not None and self.async_sampler_steps < 1:
-            raise ValueError(f"async_sampler_steps must be None or >= 1, got {self.async_sampler_steps}")
+        for name in ("async_sampler_steps", "async_world_sampler_steps"):
+            if getattr(self, name) is not None and getattr(self, name) < 1:
+                raise ValueError(f"{name} must be None or >= 1, got {getattr(self, name)}")
+        if self.async_proposer_guidance is not None and self.async_proposer_guidance < 0:
+            raise ValueError(f"async_proposer_guidance must be None or >= 0, got {self.async_proposer_guidance}")
         if self.simulated_latency is not None and (self.simulated_latency < 1 or self.synchronous):
             raise ValueError(f"simulated_latency must be None or >= 1 ticks, and the runtime asynchronous; got "
                              f"simulated_latency={self.simulated_latency}, synchronous={self.synchronous}")
@@ -67,9 +82,11 @@ class RuntimeConfig:
 
     def planner_for(self, planner: PlannerConfig) -> PlannerConfig:
         """``planner`` as this runtime runs it: synchronous, unchanged; asynchronous, each plan
-        grounds at least ``async_plan_steps`` actions (at most H) and the sampler takes
-        ``async_sampler_steps`` when set. Every planner (DiZCo's search, the proposer alone) reads
-        its ``plan_steps`` from the result, so the two runtimes differ in one place."""
+        grounds at least ``async_plan_steps`` actions (at most H), and the sampler steps, the
+        world model's sampler steps and the proposer's guidance are ``async_sampler_steps``,
+        ``async_world_sampler_steps`` and ``async_proposer_guidance`` where set. Every planner
+        (DiZCo's search, the proposer alone) reads them from the result, so the two runtimes
+        differ in one place."""
         if self.synchronous:
             return planner
         changes: dict[str, Any] = {}
@@ -78,6 +95,10 @@ class RuntimeConfig:
             changes["plan_steps"] = steps
         if self.async_sampler_steps is not None:
             changes["sampler"] = replace(planner.sampler, steps=self.async_sampler_steps)
+        if self.async_world_sampler_steps not in (None, planner.world_sampler_steps):
+            changes["world_sampler_steps"] = self.async_world_sampler_steps
+        if self.async_proposer_guidance not in (None, planner.proposer_guidance):
+            changes["proposer_guidance"] = self.async_proposer_guidance
         return replace(planner, **changes) if changes else planner
 
 

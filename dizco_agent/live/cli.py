@@ -2,7 +2,7 @@
 
     dizco play --layout counter_circuit --partner dizco
     dizco play --partner human_proxy --record games/ --fps 6.7 --horizon 400
-    dizco play --partner dizco --world-sampler-steps 1 --proposer-guidance 1   # the fast planner
+    dizco play --partner dizco --world-sampler-steps 4 --proposer-guidance 1.5   # the offline sampler
 
 Open the printed address; arrow keys (or WASD) move, space interacts, a tick without a key is
 STAY. The partner is loaded before the server starts, so a name that cannot be played fails here
@@ -45,20 +45,20 @@ def build_parser() -> argparse.ArgumentParser:
     # ~260-280 to ~400-475 ms median on 2 cores (real-time ablation with bc_train, n = 8: 67.5 vs
     # 35.0 on counter circuit, 35.0 vs 15.0 on multi-strategy, --threads 1 vs 2).
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads of the agents (default 1)")
-    # Opt-in, for --partner dizco: the fast real-time planner (--world-sampler-steps 1
-    # --proposer-guidance 1) plans within a tick (~130 ms in play instead of ~260); with bc_train it
-    # scored +20 / +28 on the virtual clock and -2.5 / +22.5 on the wall clock against the shipped
-    # one (docs/agent_results.md, "A real-time plan within one tick"), so it is not the default.
+    # For --partner dizco: its real-time planner's sampler settings (RuntimeConfig's
+    # async_world_sampler_steps / async_proposer_guidance; default one world-model step and no CFG
+    # on the reward-to-go, which plan within a tick; --world-sampler-steps 4 --proposer-guidance 1.5
+    # is the offline planner's, ~260 ms a plan in play; docs/agent_results.md).
     p.add_argument("--world-sampler-steps", type=int, default=None,
-                   help="DiZCo's world-model sampler steps (default: the shipped planner's)")
+                   help="DiZCo's world-model sampler steps in real time (default: the shipped runtime's, 1)")
     p.add_argument("--proposer-guidance", type=float, default=None,
-                   help="DiZCo's CFG weight on the reward-to-go (default: the shipped planner's)")
+                   help="DiZCo's CFG weight on the reward-to-go in real time (default: the shipped runtime's, 1)")
     return p
 
 
 def dizco_settings(args: argparse.Namespace) -> dict[str, Any]:
-    """The DiZCo planner fields the command line sets (none: the shipped planner)."""
-    given = {"world_sampler_steps": args.world_sampler_steps, "proposer_guidance": args.proposer_guidance}
+    """The DiZCo runtime fields the command line sets (none: the shipped real-time planner)."""
+    given = {"async_world_sampler_steps": args.world_sampler_steps, "async_proposer_guidance": args.proposer_guidance}
     return {k: v for k, v in given.items() if v is not None}
 
 

@@ -230,10 +230,10 @@ def test_dizco_is_loaded_as_a_planning_agent_behind_the_queue(monkeypatch):
         served["app"] = app
 
     monkeypatch.setattr(cli, "_serve", fake_serve)
-    assert cli.main(["--partner", "dizco", "--world-sampler-steps", "1", "--proposer-guidance", "1"]) == 0
+    assert cli.main(["--partner", "dizco", "--world-sampler-steps", "4", "--proposer-guidance", "1.5"]) == 0
     factory = served["app"][STATE].factory
     for _ in range(2):
-        assert factory("player_1", 3).overrides == {"world_sampler_steps": 1, "proposer_guidance": 1.0}
+        assert factory("player_1", 3).overrides == {"async_world_sampler_steps": 4, "async_proposer_guidance": 1.5}
 
 
 def test_planner_settings_are_refused_for_other_partners(capsys):

@@ -1,6 +1,8 @@
 """DizcoPolicy in a plain PettingZoo loop with tiny untrained models, and its bad inputs."""
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
@@ -260,19 +262,45 @@ def test_async_sampler_steps_apply_to_the_asynchronous_planner_only():
         RuntimeConfig(async_sampler_steps=0)
     planner = PlannerConfig()
     assert RuntimeConfig(synchronous=True, async_sampler_steps=2).planner_for(planner) is planner
-    # asynchronous: the sampler's steps and the grounded actions, nothing else
-    assert RuntimeConfig(async_sampler_steps=None).planner_for(planner) == PlannerConfig(plan_steps=8)
-    fast = RuntimeConfig(synchronous=False, async_sampler_steps=2).planner_for(planner)
+    # asynchronous: the sampler's steps, the world model's, the proposer's guidance and the
+    # grounded actions, nothing else
+    plain = RuntimeConfig(async_world_sampler_steps=None, async_proposer_guidance=None)
+    assert plain.planner_for(planner) == PlannerConfig(plan_steps=8)
+    fast = replace(plain, async_sampler_steps=2).planner_for(planner)
     assert fast.sampler.steps == 2 and fast.sampler.solver == planner.sampler.solver
     assert fast == PlannerConfig(sampler=fast.sampler, plan_steps=8)
     assert RuntimeConfig(async_plan_steps=40).planner_for(planner).plan_steps == planner.horizon   # at most H
     long = PlannerConfig(plan_steps=12)
-    assert RuntimeConfig(async_plan_steps=8).planner_for(long) is long                            # at least 8
+    assert plain.planner_for(long) is long                                                        # at least 8
     obs, _ = overcooked_v0.parallel_env(obs_type="lossless").reset(seed=0)
-    for runtime, expected in ((RuntimeConfig(synchronous=True, async_sampler_steps=2), 4),
-                              (RuntimeConfig(synchronous=False, async_sampler_steps=2), 2),
-                              (RuntimeConfig(synchronous=False, async_sampler_steps=None), 4)):
-        assert _sampler_steps_of_one_plan(_tiny_agent(runtime=runtime), obs) == [expected, expected]
+    for runtime, expected in ((RuntimeConfig(synchronous=True, async_sampler_steps=2), [4, 4]),
+                              (replace(plain, async_sampler_steps=2), [2, 2]),
+                              (plain, [4, 4]),
+                              (RuntimeConfig(async_sampler_steps=2), [2, 1]),   # the default one-step world model
+                              (RuntimeConfig(), [4, 1])):
+        assert _sampler_steps_of_one_plan(_tiny_agent(runtime=runtime), obs) == expected
+
+
+def test_the_real_time_planner_has_its_own_world_steps_and_guidance():
+    for bad, message in (({"async_world_sampler_steps": 0}, "async_world_sampler_steps must be None or >= 1, got 0"),
+                         ({"async_proposer_guidance": -1.0}, "async_proposer_guidance must be None or >= 0")):
+        with pytest.raises(ValueError, match=message):
+            RuntimeConfig(**bad)
+    offline = PlannerConfig()
+    assert RuntimeConfig(synchronous=True).planner_for(offline) is offline       # offline: 4 steps, 1.5
+    realtime = RuntimeConfig().planner_for(offline)
+    assert (realtime.world_sampler.steps, realtime.proposer_guidance, realtime.sampler.steps) == (1, 1.0, 4)
+    assert realtime == replace(offline, plan_steps=8, world_sampler_steps=1, proposer_guidance=1.0)
+    # None leaves the planner's own settings in real time too
+    kept = RuntimeConfig(async_world_sampler_steps=None, async_proposer_guidance=None).planner_for(
+        replace(offline, world_sampler_steps=2, proposer_guidance=2.0))
+    assert (kept.world_sampler.steps, kept.proposer_guidance) == (2, 2.0)
+    # an asynchronous agent plans with them
+    agent = _tiny_agent(runtime=RuntimeConfig())
+    try:
+        assert agent.planner_cfg.proposer_guidance == 1.0 and agent.planner_cfg.world_sampler.steps == 1
+    finally:
+        agent.close()
 
 
 def test_world_sampler_steps_apply_to_the_world_model_only_in_both_runtimes():

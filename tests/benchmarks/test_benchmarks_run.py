@@ -58,15 +58,15 @@ def test_latency_tiny(tmp_path):
     rows = doc["configs"]
     assert [(r["name"], r["I"], r["J"], r["H"]) for r in rows] == [
         ("realtime", 5, 2, 32), ("paper", 10, 5, 32), ("realtime_partner_composed", 5, 2, 32),
-        ("realtime_partner_joint", 5, 2, 32), ("realtime_agent", 5, 2, 32), ("realtime_agent_fast", 5, 2, 32)]
+        ("realtime_partner_joint", 5, 2, 32), ("realtime_agent", 5, 2, 32)]
     assert [(r["partner_condition"], r["world_conditioning"]) for r in rows[2:]] == [
-        (True, "composed"), (True, "joint"), (True, "joint"), (True, "joint")]
+        (True, "composed"), (True, "joint"), (True, "joint")]
     assert all(r["median_ms"] > 0 and r["p95_ms"] >= r["median_ms"] for r in rows)
     # unset: the proposer's 4 steps; the real-time agent grounds 8 actions per plan, the offline planner 1
     assert all(r["sampler_steps"] == r["world_sampler_steps"] == 4 for r in rows[:-1])
-    assert [r["plan_steps"] for r in rows] == [1, 1, 1, 1, 8, 8]
-    fast = rows[-1]
-    assert (fast["sampler_steps"], fast["world_sampler_steps"], fast["proposer_guidance"]) == (4, 1, 1.0)
+    assert [r["plan_steps"] for r in rows] == [1, 1, 1, 1, 8]
+    agent = rows[-1]   # RuntimeConfig's real-time planner: one world-model step, no CFG on the reward-to-go
+    assert (agent["sampler_steps"], agent["world_sampler_steps"], agent["proposer_guidance"]) == (4, 1, 1.0)
     assert rows[-2]["proposer_guidance"] == 1.5
 
 
