@@ -34,8 +34,9 @@ class RuntimeConfig:
     # plan's first steps. Without it, a plan made for tick t is played from t + latency: its
     # first steps are dropped and the rest assume an ego that did them, which it did not.
     lookahead: bool = True
-    # Asynchronous only: the planner's sampler takes this many steps (proposer and world model;
-    # None: PlannerConfig.sampler.steps, as offline). A plan lands about two ticks after the state
+    # Asynchronous only: the planner's sampler takes this many steps (the proposer's, and the world
+    # model's where async_world_sampler_steps below is None; None: PlannerConfig.sampler.steps,
+    # as offline). A plan lands about two ticks after the state
     # it was made from (~260 ms in play on one thread with 4 steps, ~210 ms with 2), and with 2
     # steps the proposer's first action is the data expert's more often (held-out windows,
     # benchmarks.proposer_agreement: counter circuit 88.2% -> 91.2%, multi-strategy 87.4% ->
