@@ -259,6 +259,10 @@ def add_planner(parser: argparse.ArgumentParser, partner_mode: bool = True) -> N
                         help="the plan and partner conditions composed (eq. 3) or as one joint condition")
     if partner_mode:
         parser.add_argument("--partner-mode", default=d.partner_mode, choices=("unconditional", "infer"))
+    parser.add_argument("--common-noise", action="store_true", default=d.common_noise,
+                        help="simulation j of every candidate starts from the same world-model noise")
+    parser.add_argument("--candidate-rtg-scales", type=float, nargs="+", default=list(d.candidate_rtg_scales),
+                        metavar="S", help="candidate k asks for reward-to-go x S_k (one scale per candidate)")
     parser.add_argument("--partner-temperature", type=float, default=d.partner_temperature,
                         help="partner inference's posterior temperature (> 1 hedges over several partners)")
 
@@ -274,7 +278,8 @@ def planner_from(args: argparse.Namespace, models: Models, **overrides: Any) -> 
                   world_sampler_steps=args.world_sampler_steps, proposer_guidance=args.proposer_guidance,
                   world_guidance=args.world_guidance, world_conditioning=args.world_conditioning,
                   partner_mode=getattr(args, "partner_mode", d.partner_mode),
-                  partner_temperature=args.partner_temperature)
+                  partner_temperature=args.partner_temperature, common_noise=args.common_noise,
+                  candidate_rtg_scales=tuple(args.candidate_rtg_scales))
     return replace(cfg, **overrides)
 
 

@@ -308,6 +308,19 @@ class PlannerConfig:
     # enter the real-time agent if within one paired standard error on both layouts (and then
     # better in real time), offline if above on both: neither.
     world_sampler_steps: int | None = None
+    # Common random numbers in the world model: simulation j of every candidate starts from the
+    # same noise (and partner id), so the I x J returns compare candidates under the same imagined
+    # partner instead of under independent draws, whose luck the max over I x J rewards. With
+    # bc_train, n = 16, the default's seeds (search-rule ablation --common-noise): counter circuit
+    # 95.0 vs 93.8 (paired +1.2 +- 2.9), multi-strategy 91.2 vs 91.2 (0.0 +- 8.8); not above on both
+    # layouts (the rule fixed before the runs), so off.
+    common_noise: bool = False
+    # Candidate k asks the proposer for reward_to_go * candidate_rtg_scales[k] (empty: all ask for
+    # reward_to_go): candidates of different ambition from the same noise, of which the search picks
+    # one. Its length must be num_candidates; a scale of 1 first keeps the default's plan 0. With
+    # bc_train, n = 16 (--candidate-rtg-scales 1 1.25 0.75 1.5 0.5, i.e. 80 / 100 / 60 / 120 / 40):
+    # counter circuit 90.0 vs 93.8 (paired -3.8 +- 7.6), so empty (multi-strategy was not run).
+    candidate_rtg_scales: tuple[float, ...] = ()
     device: str = "auto"               # "auto" picks CUDA when present
     seed: int = 0
 
@@ -323,6 +336,11 @@ class PlannerConfig:
             raise ValueError(f"grounded_steps must be None or >= 1, got {self.grounded_steps}")
         if self.world_sampler_steps is not None and self.world_sampler_steps < 1:
             raise ValueError(f"world_sampler_steps must be None or >= 1, got {self.world_sampler_steps}")
+        if self.candidate_rtg_scales and (len(self.candidate_rtg_scales) != self.num_candidates
+                                          or min(self.candidate_rtg_scales) < 0):
+            raise ValueError(f"candidate_rtg_scales needs num_candidates ({self.num_candidates}) scales >= 0, "
+                             f"got {self.candidate_rtg_scales}")
+        object.__setattr__(self, "candidate_rtg_scales", tuple(float(x) for x in self.candidate_rtg_scales))
         if not self.partner_temperature > 0:
             raise ValueError(f"partner_temperature must be positive, got {self.partner_temperature}")
         _coerce_enum(self, "partner_mode", PartnerMode)

@@ -71,8 +71,19 @@ class LearnedProposer:
 
     def propose(self, history: np.ndarray, reward_to_go: float, n: int, seed: int) -> np.ndarray:
         g = torch.Generator(device=self.model.device).manual_seed(seed)
-        plans = self.model.sample(history[None].astype(np.float32), rtg=[reward_to_go], n_samples=n,
-                                  sampler_cfg=self.cfg.sampler, guidance=self.cfg.proposer_guidance, generator=g)
+        scales = self.cfg.candidate_rtg_scales[:n]
+        if scales:
+            # One history row per candidate, each with its own reward-to-go. The starting noise
+            # is the same draw as with one shared target, so candidate k's plan differs from the
+            # default's only by its target (scale 1 gives the same plan).
+            if len(scales) != n:
+                raise ValueError(f"candidate_rtg_scales has {len(scales)} entries for {n} candidates")
+            hist = np.repeat(history[None].astype(np.float32), n, axis=0)
+            plans = self.model.sample(hist, rtg=[reward_to_go * s for s in scales], n_samples=1,
+                                      sampler_cfg=self.cfg.sampler, guidance=self.cfg.proposer_guidance, generator=g)
+        else:
+            plans = self.model.sample(history[None].astype(np.float32), rtg=[reward_to_go], n_samples=n,
+                                      sampler_cfg=self.cfg.sampler, guidance=self.cfg.proposer_guidance, generator=g)
         return plans.cpu().numpy()[:, : self.cfg.horizon]
 
 
@@ -95,13 +106,22 @@ class LearnedImaginer:
         rng = np.random.default_rng(seed)
         states = np.repeat(state[None].astype(np.float32), i_n * sims, axis=0)
         actions = np.repeat(plans, sims, axis=0)
-        ids = self.partner_ids(partner, i_n * sims, rng)
         guidance = {"actions": self.cfg.world_guidance}
         if partner.ids:
             guidance["partner"] = self.cfg.world_guidance
         g = torch.Generator(device=self.model.device).manual_seed(seed)
+        noise = None
+        if self.cfg.common_noise:
+            # Common random numbers: simulation j of every candidate starts from the same noise and
+            # imagines the same partner id, so candidates are ranked under the same imagined luck.
+            ids = np.tile(self.partner_ids(partner, sims, rng), i_n)
+            base = torch.randn((sims, self.model.cfg.horizon, *self.model.frame_shape), generator=g,
+                               device=self.model.device)
+            noise = base.repeat(i_n, *([1] * (base.dim() - 1)))
+        else:
+            ids = self.partner_ids(partner, i_n * sims, rng)
         x = self.model.sample(states, actions, ids, sampler_cfg=self.cfg.world_sampler, guidance=guidance, generator=g,
-                              joint=self.cfg.world_conditioning is WorldConditioning.JOINT)
+                              joint=self.cfg.world_conditioning is WorldConditioning.JOINT, noise=noise)
         planes = self.model.decode_planes(x).cpu().numpy()           # (B, H, W, Hg, 26)
         return dynamic_planes(planes).reshape(i_n, sims, *planes.shape[1:2], 20, *planes.shape[2:4])
 

@@ -178,18 +178,25 @@ def karras_sigmas(cfg: SamplerConfig, device: torch.device | str = "cpu") -> Ten
 
 
 def sample(denoise: Callable[[Tensor, Tensor], Tensor], shape: tuple[int, ...], cfg: SamplerConfig,
-           generator: torch.Generator | None = None, device: torch.device | str = "cpu") -> Tensor:
+           generator: torch.Generator | None = None, device: torch.device | str = "cpu",
+           noise: Tensor | None = None) -> Tensor:
     """Deterministic EDM sampling (no churn) from N(0, sigma_max^2) with ``cfg.steps`` steps.
 
     ``denoise(x, sigma (B,)) -> D``; the caller closes over conditions and guidance. ``cfg.solver``
     is "euler" (one evaluation per step) or "heun" (two, except the last step to sigma = 0);
     ``cfg.bf16`` runs the denoiser under bf16 autocast while the sampler state stays fp32.
+    ``noise`` (``shape``, unit variance): the starting noise instead of a draw from ``generator``;
+    the sampler is deterministic, so samples given the same noise (and condition) are the same.
     """
     solver = cfg.solver
     if solver not in ("euler", "heun"):
         raise ValueError(f"unknown solver {solver!r}; use 'euler' or 'heun'")
     sigmas = karras_sigmas(cfg, device)
-    x = torch.randn(shape, generator=generator, device=device) * sigmas[0]
+    if noise is None:
+        noise = torch.randn(shape, generator=generator, device=device)
+    elif tuple(noise.shape) != tuple(shape):
+        raise ValueError(f"starting noise of shape {tuple(noise.shape)}, expected {tuple(shape)}")
+    x = noise.to(device) * sigmas[0]
     batch = shape[0]
     if cfg.bf16:
         plain = denoise

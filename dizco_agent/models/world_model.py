@@ -182,7 +182,7 @@ class WorldModel(nn.Module):
     @torch.no_grad()
     def sample(self, state, actions=None, partner=None, sampler_cfg: SamplerConfig = SamplerConfig(),
                guidance: Mapping[str, float] | None = None, generator: torch.Generator | None = None,
-               joint: bool = False) -> Tensor:
+               joint: bool = False, noise: Tensor | None = None) -> Tensor:
         """Normalised futures x (B, H, C_dyn, W, Hg) for a batch (all I x J futures in one call).
 
         ``guidance`` None: plain conditional sampling on what is given (one forward per step).
@@ -190,8 +190,9 @@ class WorldModel(nn.Module):
         named conditions - the unconditional variant drops all named ones, variant k keeps only
         condition k; conditions not named stay as given in every variant. ``joint``: the named
         conditions enter together as one condition instead (D_u + w (D_all - D_u), eq. 2; their
-        weights must be equal), one forward per step at w = 1 instead of len(guidance) + 1. Use
-        ``decode_planes`` on the result to get integer planes.
+        weights must be equal), one forward per step at w = 1 instead of len(guidance) + 1.
+        ``noise`` (B, H, C_dyn, W, Hg): the sampler's starting noise (default: drawn from
+        ``generator``). Use ``decode_planes`` on the result to get integer planes.
         """
         dev = self.device
         state = as_tensor(state, torch.float32, dev)
@@ -217,7 +218,8 @@ class WorldModel(nn.Module):
         else:
             conds = [variant(None)] + [variant(n) for n in names]
         shape = (state.shape[0], self.cfg.horizon, *self.frame_shape)
-        change = sample(lambda x, s: guided(self.denoise, x, s, conds, weights), shape, sampler_cfg, generator, dev)
+        change = sample(lambda x, s: guided(self.denoise, x, s, conds, weights), shape, sampler_cfg, generator, dev,
+                        noise=noise)
         return self.current_frame(state) + change
 
     @torch.no_grad()

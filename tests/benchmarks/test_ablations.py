@@ -306,6 +306,10 @@ def test_planner_flags_reach_the_planner_and_default_to_its_config():
     assert cfg.world_guidance == 2.5 and cfg.reward_to_go == 60.0 and cfg.proposer_guidance == 1.0
     assert cfg.partner_temperature == 16.0 and not cfg.reward_to_go_scaled
     assert ablation_common.planner_from(parser.parse_args(["--reward-to-go-scaled"]), models).reward_to_go_scaled
+    assert not default.common_noise and default.candidate_rtg_scales == reference.candidate_rtg_scales == ()
+    sampling = ablation_common.planner_from(parser.parse_args(["--common-noise", "--candidate-rtg-scales", "1", "1.25",
+                                                               "0.75", "1.5", "0.5"]), models)
+    assert sampling.common_noise and sampling.candidate_rtg_scales == (1.0, 1.25, 0.75, 1.5, 0.5)
     # ... and on to the inference of the agent a cell builds
     hyps = tuple(registry.training_population("counter_circuit")[:2])
     agent = ablation_common.build_agent(models, "counter_circuit", ablation_common.Variant(cfg, hypotheses=hyps),

@@ -1,0 +1,101 @@
+"""How the search's candidates and simulations are sampled: per-candidate reward-to-go targets and
+common random numbers across candidates (PlannerConfig.candidate_rtg_scales, common_noise)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from dizco_agent.config import PlannerConfig, ProposerConfig, WorldModelConfig
+from dizco_agent.models.proposer import ActionProposer
+from dizco_agent.models.world_model import WorldModel
+from dizco_agent.planning.search import PartnerCondition
+from dizco_agent.policy import LearnedImaginer, LearnedProposer
+from dizco_envs import overcooked_v0
+
+
+def _history(layout="counter_circuit", steps=5):
+    env = overcooked_v0.parallel_env(layout=layout, obs_type="lossless")
+    obs, _ = env.reset(seed=0)
+    frames = [obs["player_0"]]
+    for t in range(steps - 1):
+        obs, *_ = env.step({"player_0": t % 4, "player_1": 4})
+        frames.append(obs["player_0"])
+    return np.stack(frames).astype(np.float32)
+
+
+def _proposer():
+    torch.manual_seed(0)
+    return ActionProposer(ProposerConfig(layout="counter_circuit", base_channels=16, channel_mults=(1, 2))).eval()
+
+
+def test_rtg_scales_of_one_reproduce_the_shared_target_exactly():
+    model, history = _proposer(), _history()
+    history = history[-(model.cfg.history + 1):]
+    shared = LearnedProposer(model, PlannerConfig(num_candidates=4)).propose(history, 80.0, 4, seed=3)
+    ones = LearnedProposer(model, PlannerConfig(num_candidates=4, candidate_rtg_scales=(1, 1, 1, 1)))
+    np.testing.assert_array_equal(ones.propose(history, 80.0, 4, seed=3), shared)
+
+
+def test_each_candidate_asks_for_its_own_reward_to_go_from_the_same_noise():
+    model, history = _proposer(), _history()
+    history = history[-(model.cfg.history + 1):]
+    cfg = PlannerConfig(num_candidates=3, candidate_rtg_scales=(1.0, 2.0, 0.5))
+    calls = []
+    inner = model.sample_continuous
+
+    def recording(hist, rtg=None, n_samples=1, *args, **kw):
+        calls.append((np.asarray(hist).shape[0], list(rtg), n_samples))
+        return inner(hist, rtg, n_samples, *args, **kw)
+    model.sample_continuous = recording
+    ladder = LearnedProposer(model, cfg).propose(history, 80.0, 3, seed=3)
+    assert calls[-1] == (3, [80.0, 160.0, 40.0], 1)
+    # Candidate 0 keeps scale 1, so it is the shared target's candidate 0 (the same noise draw).
+    shared = LearnedProposer(model, PlannerConfig(num_candidates=3)).propose(history, 80.0, 3, seed=3)
+    np.testing.assert_array_equal(ladder[0], shared[0])
+    # The targets reach the net: the continuous plans of candidates 1 and 2 move with the scale.
+    g = torch.Generator().manual_seed(3)
+    hist = np.repeat(history[None], 3, axis=0)
+    low = inner(hist, [80.0, 80.0, 80.0], 1, sampler_cfg=cfg.sampler, guidance=cfg.proposer_guidance, generator=g)
+    g = torch.Generator().manual_seed(3)
+    high = inner(hist, [80.0, 160.0, 40.0], 1, sampler_cfg=cfg.sampler, guidance=cfg.proposer_guidance, generator=g)
+    assert torch.allclose(low[0], high[0], atol=1e-5)
+    assert not torch.allclose(low[1], high[1], atol=1e-4) and not torch.allclose(low[2], high[2], atol=1e-4)
+
+
+@pytest.mark.parametrize("scales", [(1.0, 2.0), (1.0, 1.0, -1.0)])
+def test_rtg_scales_must_match_the_candidates_and_be_non_negative(scales):
+    with pytest.raises(ValueError, match="candidate_rtg_scales needs num_candidates"):
+        PlannerConfig(num_candidates=3, candidate_rtg_scales=scales)
+
+
+def test_common_noise_gives_every_candidate_the_same_simulation_draws():
+    torch.manual_seed(0)
+    world = WorldModel(WorldModelConfig(layout="counter_circuit", num_partners=4, hidden_channels=16, blocks=2,
+                                        cond_dim=32)).eval()
+    state = _history()[-1]
+    plans = np.arange(3 * world.cfg.horizon).reshape(3, -1) % 6
+    partner = PartnerCondition((0, 2, 3), (0.4, 0.3, 0.3))
+    seen = {}
+    inner = world.sample
+
+    def recording(states, actions, ids, *args, noise=None, **kw):
+        seen.update(ids=np.asarray(ids), noise=noise)
+        return inner(states, actions, ids, *args, noise=noise, **kw)
+    world.sample = recording
+    futures = LearnedImaginer(world, PlannerConfig(common_noise=True)).imagine(state, plans, partner, 4, seed=5)
+    assert futures.shape == (3, 4, world.cfg.horizon, 20, *state.shape[:2])
+    noise, ids = seen["noise"].view(3, 4, -1), seen["ids"].reshape(3, 4)
+    for i in (1, 2):   # trajectory i * J + j: candidate i, simulation j
+        assert torch.equal(noise[i], noise[0]) and np.array_equal(ids[i], ids[0])
+    assert not torch.equal(noise[0, 0], noise[0, 1])             # the simulations still differ
+    LearnedImaginer(world, PlannerConfig()).imagine(state, plans, partner, 4, seed=5)
+    assert seen["noise"] is None                                 # off: each trajectory its own draw
+    # The sampler starts from the noise it is given: the same noise, the same sample.
+    x = torch.randn(2, world.cfg.horizon, *world.frame_shape)
+    a = inner(np.repeat(state[None], 2, 0), plans[:2], np.array([0, 1]), noise=x.clone())
+    b = inner(np.repeat(state[None], 2, 0), plans[:2], np.array([0, 1]), noise=x.clone(),
+              generator=torch.Generator().manual_seed(9))
+    assert torch.equal(a, b)
+    with pytest.raises(ValueError, match="starting noise of shape"):
+        inner(np.repeat(state[None], 2, 0), plans[:2], np.array([0, 1]), noise=x[:1])
