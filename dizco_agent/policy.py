@@ -71,6 +71,7 @@ class LearnedProposer:
 
     def propose(self, history: np.ndarray, reward_to_go: float, n: int, seed: int) -> np.ndarray:
         g = torch.Generator(device=self.model.device).manual_seed(seed)
+        hist, rtg, per_row = history[None].astype(np.float32), [reward_to_go], n
         scales = self.cfg.candidate_rtg_scales[:n]
         if scales:
             # One history row per candidate, each with its own reward-to-go. The starting noise
@@ -78,12 +79,9 @@ class LearnedProposer:
             # default's only by its target (scale 1 gives the same plan).
             if len(scales) != n:
                 raise ValueError(f"candidate_rtg_scales has {len(scales)} entries for {n} candidates")
-            hist = np.repeat(history[None].astype(np.float32), n, axis=0)
-            plans = self.model.sample(hist, rtg=[reward_to_go * s for s in scales], n_samples=1,
-                                      sampler_cfg=self.cfg.sampler, guidance=self.cfg.proposer_guidance, generator=g)
-        else:
-            plans = self.model.sample(history[None].astype(np.float32), rtg=[reward_to_go], n_samples=n,
-                                      sampler_cfg=self.cfg.sampler, guidance=self.cfg.proposer_guidance, generator=g)
+            hist, rtg, per_row = np.repeat(hist, n, axis=0), [reward_to_go * s for s in scales], 1
+        plans = self.model.sample(hist, rtg=rtg, n_samples=per_row, sampler_cfg=self.cfg.sampler,
+                                  guidance=self.cfg.proposer_guidance, generator=g)
         return plans.cpu().numpy()[:, : self.cfg.horizon]
 
 
