@@ -12,7 +12,8 @@ access ramp (merge-v0's scene plus N - 2 highway cars). Methods:
   with ``--safety-ttc T`` the world-model planners play only actions that keep a constant-velocity
   time-to-collision of T seconds where one does (our addition; off by default), and with
   ``--safety-brake-gap G`` as well the cars ahead are checked for braking room instead
-  (``dizco_agent.driving.safety``; not better, see docs/driving_results.md);
+  (``dizco_agent.driving.safety``; not better, see docs/driving_results.md), a lane change too
+  for the time to collision with ``--safety-strict-lane-change``;
 - ``dizco_product`` (opt-in, not in the default methods): the same model composed over every
   other vehicle as a product of per-vehicle action distributions (eq. 4; planner mode "product",
   which lets one vehicle veto an action);
@@ -28,7 +29,8 @@ return grows with the time taken and a slow driver collects more), ``distance`` 
 along the road), ``speed`` (mean speed over its decisions, m/s) and ``collision_rate`` (fraction
 of episodes where it crashed). ``--json``
 writes ``{"rows": [{"method", "n_vehicles", "reward", "reward_se", "distance", "speed",
-"collision_rate", "episodes", "setup", ...the other standard errors}]}`` after every row, and a
+"collision_rate", "episodes", "setup", "command", ...the other standard errors}]}`` after every
+row (``command``: the command line that made the row; rows older than the field have none), and a
 rerun with the same file keeps finished rows whose ``setup`` (driver knobs, model file digests,
 seeds) is unchanged (resumable; a retrained model's rows are recomputed).
 """
@@ -36,6 +38,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import sys
 from pathlib import Path
 from typing import Any
@@ -83,6 +86,7 @@ def make_driver(method: str, args: argparse.Namespace):
     model, _ = load_world_model(args.world_model)
     cfg = DrivingPlannerConfig(mode=method.split("_", 1)[1], samples=_samples(method, args), safety_ttc=args.safety_ttc,
                                safety_brake_gap=args.safety_brake_gap, safety_lead_decel=args.safety_lead_decel,
+                               safety_strict_lane_change=args.safety_strict_lane_change,
                                product_prior=args.product_prior,
                                sampler=SamplerConfig(steps=args.sampler_steps), seed=args.seed)
     return WorldModelPlanner(model, cfg)
@@ -115,6 +119,8 @@ def driver_setup(method: str, args: argparse.Namespace) -> dict[str, Any]:
                "safety_ttc": args.safety_ttc}
         if args.safety_brake_gap > 0:                         # rows made before the knob keep matching
             out.update(safety_brake_gap=args.safety_brake_gap, safety_lead_decel=args.safety_lead_decel)
+        if args.safety_strict_lane_change:                    # likewise
+            out["safety_strict_lane_change"] = True
         return out
     setup = {**common, **per_method.get(method, world_model)()}
     if method == "dizco_product":
@@ -204,6 +210,9 @@ def main(argv: list[str] | None = None) -> int:
                         "of M metres while braking (0: off; dizco_agent.driving.safety)")
     p.add_argument("--safety-lead-decel", action="store_true",
                    help="with --safety-brake-gap: extrapolate the cars ahead with their observed deceleration")
+    p.add_argument("--safety-strict-lane-change", action="store_true",
+                   help="with --safety-brake-gap: a lane change keeps the time-to-collision margin to the cars "
+                        "ahead too, and when no action is safe the fallback keeps the lane")
     p.add_argument("--product-samples", type=int, default=16,
                    help="dizco_product: trajectories per vehicle condition (their votes estimate p(a | c_k))")
     p.add_argument("--product-prior", type=float, default=1.0,
@@ -226,6 +235,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     setups = {m: driver_setup(m, a) for m in a.methods}
+    command = shlex.join(["python", "-m", "benchmarks.driving", *(sys.argv[1:] if argv is None else argv)])
     rows: list[dict[str, Any]] = []
     if a.json and Path(a.json).exists():
         # Rows of methods not run now stay as they are; those of the methods run are kept only where
@@ -241,7 +251,7 @@ def main(argv: list[str] | None = None) -> int:
         for e in range(a.episodes):
             eps.append(run_episode(drivers[method], n, a.seed + e, a.horizon, tuple(a.target_speeds)))
             bar.update(1)
-        rows.append({**summarise(method, n, eps), "setup": setups[method]})
+        rows.append({**summarise(method, n, eps), "setup": setups[method], "command": command})
         bar.set_postfix(method=method, n=n, reward=f"{rows[-1]['reward']:.2f}")
         if a.json:
             atomic_write_json(Path(a.json), {"rows": rows})

@@ -21,7 +21,9 @@ Each decision (paper section 4.1):
    (then the largest gap). A car on the access ramp counts as in the right lane, which the ramp
    ends in. A one-step check against a myopic model of the others: it catches closing on a slower
    car and cutting across one, not every conflict of two lane changes. ``safety_brake_gap > 0``
-   checks the cars ahead for braking room instead (``safety.py``; measured, not better). With merge-v0's speed
+   checks the cars ahead for braking room instead (``safety.py``; measured, not better), and
+   ``safety_strict_lane_change`` holds its lane changes to the time to collision too (measured: more
+   crashes). With merge-v0's speed
    grid the slowest target speed is 20 m/s, so the ego cannot brake below it: the env's
    ``target_speeds`` (``benchmarks.driving --target-speeds``) widens the grid. The values used in
    results were picked on driving seeds 20000.. (``benchmarks.driving`` evaluates on 10000..).
@@ -69,6 +71,8 @@ class DrivingPlannerConfig:
     safety_ttc: float = 0.0            # s; 0 = the paper's inverse planner, no safety filter
     safety_brake_gap: float = 0.0      # m; > 0: cars ahead are checked for braking room instead (safety.py)
     safety_lead_decel: bool = False    # the braking rule extrapolates the others' observed deceleration
+    safety_strict_lane_change: bool = False   # with the braking rule: lane changes keep the TTC margin ahead too,
+                                              # and the fallback keeps the lane (safety.py)
     product_alpha: float = 0.5         # mode "product": pseudo-count per action of each vote distribution
     product_prior: float = 1.0         # mode "product": exponent of eq. 4's 1 / p(a)^(K - 1) (0: plain product)
     sampler: SamplerConfig = field(default_factory=SamplerConfig)
@@ -86,6 +90,9 @@ class DrivingPlannerConfig:
         if self.safety_brake_gap > 0 and self.safety_ttc <= 0:
             raise ValueError("safety_brake_gap needs safety_ttc > 0 (the time-to-collision rule still checks "
                              f"the cars behind), got safety_ttc={self.safety_ttc}")
+        if self.safety_strict_lane_change and self.safety_brake_gap <= 0:
+            raise ValueError("safety_strict_lane_change needs safety_brake_gap > 0 (without the braking rule every "
+                             "action already keeps the time-to-collision margin)")
         if self.product_alpha <= 0:
             raise ValueError(f"product_alpha must be > 0 (a zero count would make log p = -inf), "
                              f"got {self.product_alpha}")
@@ -135,25 +142,26 @@ def action_paths(vehicle, actions: list[int]) -> dict[int, np.ndarray]:
 
 
 def allowed_actions(paths: dict[int, np.ndarray], others: np.ndarray | None, safety_ttc: float,
-                    vehicle=None, brake_gap: float = 0.0, decel: np.ndarray | None = None) -> list[int]:
+                    vehicle=None, brake_gap: float = 0.0, decel: np.ndarray | None = None,
+                    strict_lane_change: bool = False) -> list[int]:
     """The actions of ``paths`` the planner may play: all of them, or with ``safety_ttc > 0`` and
     other vehicles ``others`` (K, 7) present, the ``safe_actions``; with ``brake_gap > 0`` the cars
     ahead are checked for braking room (the braking paths of ``vehicle``; ``decel`` (K,) the
     others' observed deceleration or None)."""
     if safety_ttc > 0 and others is not None and len(others):
         braking = braking_paths(vehicle, list(paths)) if brake_gap > 0 else None
-        return safe_actions(paths, others, safety_ttc, brake_gap, braking, decel)
+        return safe_actions(paths, others, safety_ttc, brake_gap, braking, decel, strict_lane_change)
     return sorted(paths)
 
 
 def inverse_plan(vehicle, target: np.ndarray, actions: list[int], match_scale=(1.0, 0.5, 1.0, 0.5),
                  others: np.ndarray | None = None, safety_ttc: float = 0.0, brake_gap: float = 0.0,
-                 decel: np.ndarray | None = None) -> int:
+                 decel: np.ndarray | None = None, strict_lane_change: bool = False) -> int:
     """The meta-action among ``actions`` whose 1 s outcome is closest to ``target`` (7 raw features);
     with ``safety_ttc > 0`` only among ``safe_actions`` with respect to ``others`` (K, 7)."""
     scale = np.asarray(match_scale, np.float64)
     paths = action_paths(vehicle, actions)
-    actions = allowed_actions(paths, others, safety_ttc, vehicle, brake_gap, decel)
+    actions = allowed_actions(paths, others, safety_ttc, vehicle, brake_gap, decel, strict_lane_change)
     best, best_d = actions[0], np.inf
     for a in sorted(actions):
         outcome = paths[a][-1]
@@ -211,7 +219,7 @@ class WorldModelPlanner:
         target = traj[:, 0].mean(axis=0)
         return inverse_plan(env.scenario.fleet[i], target, env.scenario.available_actions(i), self.cfg.match_scale,
                             others=others, safety_ttc=self.cfg.safety_ttc, brake_gap=self.cfg.safety_brake_gap,
-                            decel=decel)
+                            decel=decel, strict_lane_change=self.cfg.safety_strict_lane_change)
 
     def _act_product(self, env: HighwayMergeParallelEnv, i: int, state: np.ndarray,
                      decel: np.ndarray | None = None) -> int:
@@ -228,7 +236,7 @@ class WorldModelPlanner:
         self.last_prediction = cond.reshape(-1, *cond.shape[2:])
         paths = action_paths(env.scenario.fleet[i], env.scenario.available_actions(i))
         actions = allowed_actions(paths, np.delete(state, i, axis=0), cfg.safety_ttc, env.scenario.fleet[i],
-                                  cfg.safety_brake_gap, decel)
+                                  cfg.safety_brake_gap, decel, cfg.safety_strict_lane_change)
         outcomes = {a: paths[a][-1] for a in actions}
         p_cond = np.stack([vote_distribution(closest_actions(outcomes, c[:, 0], cfg.match_scale), actions,
                                              cfg.product_alpha) for c in cond])

@@ -24,6 +24,13 @@ ramp ends (it must merge; seen only as a car beside, it was closed on at 10 m/s 
 When no action passes, the ones with the largest time to collision (then the largest gap) are
 allowed: braking, usually.
 
+``strict_lane_change`` (with the braking rule; off by default) asks more of a lane change than of
+keeping the lane: it must keep the time-to-collision margin to the cars ahead in its target lane
+too, not only braking room, and when no action passes only the keep-lane actions are fallbacks.
+Why: with the braking rule alone, the crashes traced on the tuning seeds were lane changes,
+taken after braking, into the other lane's slow cars - a car that changes lanes cannot brake
+behind a car it is still cutting in on.
+
 Shapes: a vehicle row is the 7 raw features (presence, x, y, vx, vy, cos_h, sin_h; absolute, m and
 m/s); ``others`` (K, 7); a path (F, 7), one row per simulation frame (15 per decision).
 """
@@ -39,6 +46,7 @@ RAMP_Y = 6.0                       # m: y beyond the right lane (centre 4) = on 
 RIGHT_LANE_Y = 4.0                 #    ends in the right lane: a car there is about to be in it
 SWEEP_MARGIN = (1.0, 0.5)          # m (along, across): slack of the swept check for the others' own moves
 SLOWER = 4                         # DiscreteMetaAction's SLOWER
+LANE_CHANGES = (0, 2)              # DiscreteMetaAction's LANE_LEFT, LANE_RIGHT
 BRAKE_DECISIONS = 3                # SLOWER steps after the action: 30 -> 15 m/s on a 5 m/s grid
 
 
@@ -107,7 +115,8 @@ def braking_gap(path: np.ndarray, others: np.ndarray, lanes: np.ndarray, decel: 
 
 
 def safe_actions(outcomes: dict[int, np.ndarray], others: np.ndarray, min_ttc: float, brake_gap: float = 0.0,
-                 braking: dict[int, np.ndarray] | None = None, decel: np.ndarray | None = None) -> list[int]:
+                 braking: dict[int, np.ndarray] | None = None, decel: np.ndarray | None = None,
+                 strict_lane_change: bool = False) -> list[int]:
     """The actions whose outcome passes the filter (module docstring) with respect to ``others``
     (K, 7); if none does, the ones with the largest time to collision (then the largest gap).
 
@@ -115,7 +124,8 @@ def safe_actions(outcomes: dict[int, np.ndarray], others: np.ndarray, min_ttc: f
     the swept check applies too. With ``brake_gap > 0``, ``braking[a]`` is the path of the action
     followed by ``BRAKE_DECISIONS`` SLOWER decisions (``braking_paths``) and ``decel`` (K,) the
     others' current deceleration (None: constant velocity); cars ahead are then checked for
-    braking room instead of time to collision."""
+    braking room instead of time to collision, except, with ``strict_lane_change``, by a lane
+    change, which must pass both; its fallbacks are then the keep-lane actions."""
     now = np.asarray(others, np.float64).reshape(-1, 7)
     later = now.copy()
     later[:, 1:3] += later[:, 3:5] * DECISION_S
@@ -128,7 +138,7 @@ def safe_actions(outcomes: dict[int, np.ndarray], others: np.ndarray, min_ttc: f
         path = np.asarray(path, np.float64)
         out = path[-1] if path.ndim == 2 else path
         same_lane = (np.abs(out[2] - lanes) < LANE_HALF_WIDTH).any(axis=0)
-        if brake_gap > 0:
+        if brake_gap > 0 and not (strict_lane_change and a in LANE_CHANGES):
             same_lane &= later[:, 1] < out[1]              # the cars ahead get the braking rule
         t, gap = time_to_collision(out, later, same_lane)
         ok = t >= min_ttc
@@ -144,6 +154,8 @@ def safe_actions(outcomes: dict[int, np.ndarray], others: np.ndarray, min_ttc: f
             passed.append(a)
     if passed:
         return sorted(passed)
+    if strict_lane_change:                                 # brake in the lane rather than swerve
+        score = {a: t for a, t in score.items() if a not in LANE_CHANGES} or score
     top = max(score.values())
     return sorted(a for a, t in score.items() if t == top)
 

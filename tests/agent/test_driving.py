@@ -454,6 +454,26 @@ def test_braking_rule_leaves_the_cars_behind_to_the_time_to_collision_rule():
     assert 4 not in safe_actions(paths, chaser[None], 4.0, brake_gap=5.0, braking=braking)
 
 
+def test_strict_lane_change_keeps_the_margin_ahead_in_the_target_lane_and_falls_back_in_lane():
+    ego, paths, braking = _ego_paths()
+    left = ego[2] - 4.0
+    assert 0 in paths and abs(paths[0][-1, 2] - left) < 2.0         # LANE_LEFT ends in the left lane
+    # the left lane's car 45 m ahead, 10 m/s slower: room to brake behind it, but 3 s to collision
+    slow_left = _car(ego[1] + 45.0, left, ego[3] - 10.0)
+    assert 0 in safe_actions(paths, slow_left[None], 4.0, brake_gap=5.0, braking=braking)
+    strict = safe_actions(paths, slow_left[None], 4.0, brake_gap=5.0, braking=braking, strict_lane_change=True)
+    assert 0 not in strict and 1 in strict                          # keeping the lane is still fine
+    # stopped cars 25 m ahead in both lanes: nothing passes; the strict fallback brakes in the lane
+    walls = np.stack([_car(ego[1] + 25.0, ego[2], 0.0), _car(ego[1] + 25.0, left, 0.0)])
+    strict = safe_actions(paths, walls, 4.0, brake_gap=5.0, braking=braking, strict_lane_change=True)
+    room = {a: min(braking_gap(braking[a], w[None], np.full((3, 1), w[2])) for w in walls) for a in braking}
+    assert all(r < 5.0 for r in room.values())
+    keep = {a: r for a, r in room.items() if a not in (0, 2)}
+    assert strict == [max(keep, key=keep.get)] == [4]
+    with pytest.raises(ValueError, match="safety_strict_lane_change needs"):
+        DrivingPlannerConfig(safety_ttc=4.0, safety_strict_lane_change=True)
+
+
 def test_planner_config_validates_the_braking_rule_and_reads_decelerations():
     with pytest.raises(ValueError, match="safety_brake_gap must be"):
         DrivingPlannerConfig(safety_ttc=4.0, safety_brake_gap=-1.0)

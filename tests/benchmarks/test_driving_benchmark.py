@@ -64,6 +64,15 @@ def test_all_methods_json_png_and_resume(tmp_path, models, monkeypatch):
     assert sorted(set(played)) == [("dizco_composed", 2), ("dizco_composed", 3)]
     braked = [r for r in json.loads(out.read_text())["rows"] if r["method"] == "dizco_composed"]
     assert {(r["setup"]["safety_brake_gap"], r["setup"]["safety_lead_decel"]) for r in braked} == {(5.0, True)}
+    assert all("safety_strict_lane_change" not in r["setup"] for r in braked)
+    played.clear()
+    assert driving.main(args + ["--lane-change-cost", "0.5", "--methods", "dizco_composed", "--safety-ttc", "4",
+                                "--safety-brake-gap", "5", "--safety-strict-lane-change"]) == 0
+    assert sorted(set(played)) == [("dizco_composed", 2), ("dizco_composed", 3)]
+    strict = [r for r in json.loads(out.read_text())["rows"] if r["method"] == "dizco_composed"]
+    assert {r["setup"].get("safety_strict_lane_change") for r in strict} == {True}
+    assert all("--safety-strict-lane-change" in r["command"] and r["command"].startswith("python -m benchmarks.driving")
+               for r in strict)
 
 
 def test_idm_row_is_highway_env_driving():
@@ -75,7 +84,9 @@ def test_idm_row_is_highway_env_driving():
 @pytest.mark.parametrize("argv, message", [(["--n-vehicles", "11"], "n_vehicles"),
                                            (["--methods", "ppo", "--ppo", "missing.zip"], "no PPO model"),
                                            (["--methods", "dizco_composed", "--safety-brake-gap", "5"],
-                                            "needs safety_ttc")])
+                                            "needs safety_ttc"),
+                                           (["--methods", "dizco_composed", "--safety-ttc", "4",
+                                             "--safety-strict-lane-change"], "needs safety_brake_gap")])
 def test_bad_arguments(argv, message, capsys):
     assert driving.main(argv + ["--no-progress"]) == 2
     assert message in capsys.readouterr().err
