@@ -16,7 +16,7 @@ from __future__ import annotations
 import argparse
 import shlex
 import sys
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -47,13 +47,19 @@ class Models:
     source: str                # "shipped" | "untrained-tiny"
     device: str
     value: Any = None          # ValueModel (PlannerConfig.value_steps) when shipped or tiny, else None
+    # kind -> the command its checkpoint records: an experiment that puts another model in the
+    # shipped one's place (a fine-tune under test) is then told apart in its JSON
+    commands: dict = field(default_factory=dict)
 
     def info(self) -> dict:
         def count(m):
             return None if m is None else int(sum(p.numel() for p in m.parameters()))
-        return {"source": self.source, "device": self.device, "world_model_params": count(self.world),
-                "proposer_params": count(self.proposer),
-                "note": TINY_NOTE if self.source != "shipped" else "shipped models (dizco_agent/checkpoints)"}
+        out = {"source": self.source, "device": self.device, "world_model_params": count(self.world),
+               "proposer_params": count(self.proposer),
+               "note": TINY_NOTE if self.source != "shipped" else "shipped models (dizco_agent/checkpoints)"}
+        if self.commands:
+            out["commands"] = dict(self.commands)
+        return out
 
 
 def tiny_num_partners(layout: str) -> int:
@@ -84,7 +90,7 @@ def load_models(layout: str, tiny: bool, device: str = "auto",
                       "untrained-tiny", dev, value)
     from dizco_agent.train import load_model
     folder = CHECKPOINTS / layout
-    loaded = {}
+    loaded, commands = {}, {}
     for kind in ("world_model", "proposer"):
         if kind not in need:
             loaded[kind] = None
@@ -95,11 +101,13 @@ def load_models(layout: str, tiny: bool, device: str = "auto",
                              f"  dizco data dizco --layout {layout}\n"
                              f"  python -m dizco_agent.train_models --layout {layout} --model {kind}\n"
                              f"(or run with --untrained-tiny for a smoke test of this command)")
-        loaded[kind], _ = load_model(folder / kind, kind=kind, layout=layout, device=dev)
+        loaded[kind], meta = load_model(folder / kind, kind=kind, layout=layout, device=dev)
+        commands[kind] = meta.get("command")
     value = None
     if "world_model" in need and (folder / "value.json").exists():
-        value, _ = load_model(folder / "value", kind="value", layout=layout, device=dev)
-    return Models(loaded["world_model"], loaded["proposer"], "shipped", dev, value)
+        value, meta = load_model(folder / "value", kind="value", layout=layout, device=dev)
+        commands["value"] = meta.get("command")
+    return Models(loaded["world_model"], loaded["proposer"], "shipped", dev, value, commands)
 
 
 def training_partners(layout: str) -> list[registry.PartnerEntry]:

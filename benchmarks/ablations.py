@@ -28,8 +28,9 @@ common random numbers. No number is typed in anywhere: all come from the run.
 JSON schema (every command): ``ablation`` (the subcommand), ``layout``, ``command`` (the exact
 command line), ``seed``, ``episodes_per_seat``, ``episode_steps`` (null for world_model),
 ``models`` {``source``: "shipped" | "untrained-tiny", ``device``, ``world_model_params``,
-``proposer_params``, ``note``}, ``torch_threads``, ``wall_s``, ``png``, ``planner`` (the
-PlannerConfig as a dict; not for world_model), and per command:
+``proposer_params``, ``note``, ``commands`` (shipped: each checkpoint's recorded command, so a
+model put in a shipped one's place for an experiment shows)}, ``torch_threads``, ``wall_s``,
+``png``, ``planner`` (the PlannerConfig as a dict; not for world_model), and per command:
 
 - A cell (search_budget, horizon, proposer, partner): ``partner``, ``mean``, ``std``,
   ``episodes`` (both seats), ``returns`` (every episode), ``as_player_0`` / ``as_player_1``

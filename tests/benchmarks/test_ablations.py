@@ -268,6 +268,17 @@ def test_missing_models_name_the_training_command(tmp_path, monkeypatch):
         ablations.main(["search_budget", "--layout", "counter_circuit"])
 
 
+def test_shipped_models_record_the_commands_of_their_checkpoints():
+    import json
+    models = ablation_common.load_models("counter_circuit", tiny=False, device="cpu")
+    info = models.info()
+    folder = ablation_common.CHECKPOINTS / "counter_circuit"
+    for kind in ("world_model", "proposer", "value"):
+        assert info["commands"][kind] == json.loads((folder / f"{kind}.json").read_text())["command"]
+    assert info["commands"]["proposer"].startswith("python -m dizco_agent.train_models")
+    assert "commands" not in ablation_common.load_models("counter_circuit", tiny=True).info()
+
+
 def test_proposer_only_policy_replans_every_plan_steps(tmp_path):
     from dizco_agent.planning.proposer_only import ProposerOnlyPolicy
     from dizco_envs import overcooked_v0
