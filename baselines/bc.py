@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import shlex
 import sys
 import time
 from dataclasses import asdict, dataclass, replace
@@ -52,6 +51,7 @@ from dizco_envs.overcooked.observations import FEATURIZED_SIZE, ObsType
 from dizco_envs.overcooked.state import EngineState
 from dizco_envs.overcooked.state_dict import from_state_dict
 
+from . import config_cli
 from .evaluate import PairResult, play_both_seats, play_pair
 from .neural import ActorMeta, CheckpointError, MlpActor, NeuralPolicy, load_actor, save_actor
 
@@ -346,7 +346,7 @@ def main(argv: list[str] | None = None) -> None:
     torch.set_num_threads(1)   # the recipe is tiny; one thread keeps it deterministic and out of the way
     cfg = BCConfig(split=args.split, seed=args.seed, epochs=args.epochs)
     # The rebuild command; --no-progress changes no output, so it is left out.
-    command = shlex.join(["python", "-m", "baselines.bc", *(a for a in argv if a != "--no-progress")])
+    command = config_cli.module_command("baselines.bc", argv, drop=("--no-progress",))
     if args.all:
         report = build_all(cfg, command, progress=not args.no_progress)
         for key, value in report.items():

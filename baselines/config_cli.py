@@ -9,15 +9,18 @@ annotation, so a new knob needs no argparse code:
 - ``int/float/str``  -> ``--x v``
 
 ``command_line`` is the inverse: the shortest command (non-default fields only, plus any named
-in ``always``) that gives back the same config; shipped artifacts record it.
+in ``always``) that gives back the same config; shipped artifacts record it. ``module_command``
+is the command line a ``python -m`` entry point was called with, which results and artifacts made
+without a config dataclass record instead.
 """
 from __future__ import annotations
 
 import argparse
 import dataclasses
 import shlex
+import sys
 import typing
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from typing import Any, TypeVar
 
 C = TypeVar("C")
@@ -63,3 +66,14 @@ def command_line(prog: Iterable[str], cfg: Any, always: Iterable[str] = ("layout
         else:
             args += [_flag(f.name), str(value)]
     return shlex.join(args)
+
+
+def module_command(module: str, argv: Sequence[str] | None = None, drop: Iterable[str] = ()) -> str:
+    """``python -m MODULE ARGS``, shell-quoted: the call that reruns an entry point.
+
+    ``argv`` is what its ``main`` was given (None: the process's own arguments); flags in ``drop``
+    (ones that change no output, such as ``--no-progress``) are left out.
+    """
+    dropped = set(drop)
+    args = [a for a in (sys.argv[1:] if argv is None else argv) if a not in dropped]
+    return shlex.join(["python", "-m", module, *args])

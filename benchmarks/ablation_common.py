@@ -14,8 +14,6 @@ means the same as a row of another; only the knob under study changes.
 from __future__ import annotations
 
 import argparse
-import shlex
-import sys
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -24,6 +22,7 @@ import numpy as np
 import torch
 
 from baselines import registry
+from baselines.config_cli import module_command
 from baselines.evaluate import play_pair
 from baselines.policy import Policy
 from dizco_agent.config import PlannerConfig, ProposerConfig, ValueConfig, WorldConditioning, WorldModelConfig
@@ -303,9 +302,7 @@ def hypotheses_without(hypotheses: tuple, partner: str) -> tuple:
 
 def header(name: str, args: argparse.Namespace, models: Models, argv: Sequence[str] | None) -> dict:
     """What every ablation JSON starts with: the command, seeds, counts and which models ran."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    return {"ablation": name, "layout": args.layout, "command": shlex.join(["python", "-m", "benchmarks.ablations",
-                                                                           *argv]),
+    return {"ablation": name, "layout": args.layout, "command": module_command("benchmarks.ablations", argv),
             "seed": args.seed, "episodes_per_seat": getattr(args, "episodes", None),
             "episode_steps": getattr(args, "steps", None), "models": models.info(),
             "torch_threads": torch.get_num_threads()}

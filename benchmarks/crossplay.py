@@ -24,6 +24,7 @@ from tqdm import tqdm
 
 from baselines import registry
 from baselines.evaluate import play_pair
+from dizco_envs.atomic_file import atomic_write_json
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -137,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
     plot(result, png)
     print(f"plot: {png}")
     if args.json:
-        args.json.write_text(json.dumps(result, indent=1))
+        atomic_write_json(args.json, result)
     return 0
 
 

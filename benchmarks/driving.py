@@ -38,13 +38,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import shlex
 import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from baselines.config_cli import module_command
 from dizco_agent.driving.dataset import ExpertDataConfig
 from dizco_envs import highway_merge_v0
 from dizco_envs.atomic_file import atomic_write_json
@@ -235,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     setups = {m: driver_setup(m, a) for m in a.methods}
-    command = shlex.join(["python", "-m", "benchmarks.driving", *(sys.argv[1:] if argv is None else argv)])
+    command = module_command("benchmarks.driving", argv)
     rows: list[dict[str, Any]] = []
     if a.json and Path(a.json).exists():
         # Rows of methods not run now stay as they are; those of the methods run are kept only where

@@ -29,11 +29,12 @@ from typing import Any
 
 import numpy as np
 
+from baselines.config_cli import module_command
 from baselines.tree_search import OptimisticPlanner, TreeSearchConfig
 from dizco_agent.config import SamplerConfig
 from dizco_agent.driving.dataset import ExpertDataConfig
 from dizco_agent.driving.planner import DrivingPlannerConfig, WorldModelPlanner, action_paths, inverse_plan
-from dizco_agent.driving.safety import RAMP_Y, safe_actions
+from dizco_agent.driving.safety import RAMP_Y, SafetyRule, safe_actions
 from dizco_envs import highway_merge_v0
 from dizco_envs.atomic_file import atomic_write_json
 from dizco_envs.highway.scenario import ACTIONS, TARGET_SPEEDS
@@ -43,7 +44,7 @@ from .driving import EGO, _n_list
 TOP_TRIPLES = 8
 
 
-def override_cause(paths: dict[int, np.ndarray], others: np.ndarray, model_action: int, safety_ttc: float) -> str:
+def override_cause(paths: dict[int, np.ndarray], others: np.ndarray, model_action: int, rule: SafetyRule) -> str:
     """Why the filter did not let ``model_action`` through (``paths``: each action's 1 s path;
     ``others`` (K, 7) the other cars): ``ramp`` when it passes once the cars on the access ramp are
     left out, ``traffic`` otherwise."""
@@ -52,7 +53,7 @@ def override_cause(paths: dict[int, np.ndarray], others: np.ndarray, model_actio
         return "traffic"
     if not len(highway):
         return "ramp"
-    return "ramp" if model_action in safe_actions(paths, highway, safety_ttc) else "traffic"
+    return "ramp" if model_action in safe_actions(paths, highway, rule) else "traffic"
 
 
 def agreement_episode(planner: WorldModelPlanner, expert: OptimisticPlanner, n_vehicles: int, seed: int,
@@ -75,7 +76,7 @@ def agreement_episode(planner: WorldModelPlanner, expert: OptimisticPlanner, n_v
                "speed": float(state[0, 3]), "cause": None}
         if played != model:
             paths = action_paths(env.scenario.fleet[0], env.scenario.available_actions(0))
-            rec["cause"] = override_cause(paths, np.delete(state, 0, axis=0), model, planner.cfg.safety_ttc)
+            rec["cause"] = override_cause(paths, np.delete(state, 0, axis=0), model, planner.cfg.safety_rule)
         out.append(rec)
         previous = played
         env.step({EGO: played})
@@ -140,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
                 bar.update(1)
             rows.append(summarise(n, records))
     if a.json:
-        command = " ".join(["python -m benchmarks.driving_agreement", *(sys.argv[1:] if argv is None else argv)])
+        command = module_command("benchmarks.driving_agreement", argv)
         atomic_write_json(Path(a.json), {"command": command, "mode": a.mode, "episodes": a.episodes, "seed": a.seed,
                                          "safety_ttc": a.safety_ttc, "rows": rows})
     print(f"{'N':>2s} {'decisions':>9s} {'model=expert':>12s} {'played=expert':>13s} {'overridden':>10s} "

@@ -26,8 +26,6 @@ same games (the partners' action distributions do not depend on T), so the compa
 from __future__ import annotations
 
 import argparse
-import shlex
-import sys
 from dataclasses import replace
 from pathlib import Path
 from types import MappingProxyType
@@ -35,6 +33,7 @@ from types import MappingProxyType
 import numpy as np
 from tqdm import tqdm
 
+from baselines.config_cli import module_command
 from baselines import registry
 from dizco_agent.planning.partner_inference import InferenceConfig, PartnerInference
 from dizco_envs.atomic_file import atomic_write_json
@@ -189,8 +188,7 @@ def main(argv: list[str] | None = None) -> int:
                            progress=not args.no_progress)
     except ValueError as e:
         parser.error(str(e))
-    result["command"] = shlex.join(["python", "-m", "benchmarks.inference_calibration",
-                                    *(sys.argv[1:] if argv is None else argv)])
+    result["command"] = module_command("benchmarks.inference_calibration", argv)
     for r in result["rows"]:
         print(f"T = {r['temperature']:6.1f}  log p = {r['log_predictive']:.4f} ± {r['log_predictive_se']:.4f}"
               f"  (paired vs T = {result['rows'][0]['temperature']:g}: {r['paired_vs_first']:+.4f} ± "

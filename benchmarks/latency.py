@@ -21,9 +21,6 @@ steps/s) and <= 600 ms.
 from __future__ import annotations
 
 import argparse
-import json
-import shlex
-import sys
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -31,10 +28,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from baselines.config_cli import module_command
 from dizco_agent.config import PlannerConfig, ProposerConfig, WorldConditioning, WorldModelConfig
 from dizco_agent.policy import CHECKPOINTS, DizcoPolicy
 from dizco_agent.runtime_config import RuntimeConfig
 from dizco_envs import overcooked_v0
+from dizco_envs.atomic_file import atomic_write_json
 
 
 @dataclass(frozen=True)
@@ -132,9 +131,9 @@ def main(argv: list[str] | None = None) -> int:
     for r in result["configs"]:
         print(f"| {r['name']} | {r['I']} | {r['J']} | {r['H']} | {r['median_ms']:.1f} | {r['p95_ms']:.1f} |")
     if args.json:
-        command = shlex.join(["python", "-m", "benchmarks.latency", *(sys.argv[1:] if argv is None else argv)])
-        args.json.write_text(json.dumps({"configs": result["configs"], "command": command,
-                                         **{k: v for k, v in result.items() if k != "configs"}}, indent=1))
+        command = module_command("benchmarks.latency", argv)
+        atomic_write_json(args.json, {"configs": result["configs"], "command": command,
+                                      **{k: v for k, v in result.items() if k != "configs"}})
     return 0
 
 

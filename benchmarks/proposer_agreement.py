@@ -30,14 +30,13 @@ reports, against the expert's labels of the window:
 from __future__ import annotations
 
 import argparse
-import shlex
-import sys
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
 from tqdm import tqdm
 
+from baselines.config_cli import module_command
 from baselines.scripted import PARKED_STEPS
 from dizco_agent.config import PlannerConfig, SamplerConfig
 from dizco_agent.policy import CHECKPOINTS, LearnedProposer
@@ -181,8 +180,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(args.threads)
     r = proposer_agreement(args.layout, args.data, args.windows, args.samples, args.seed, tuple(args.variants),
                            progress=not args.no_progress)
-    r["command"] = shlex.join(["python", "-m", "benchmarks.proposer_agreement",
-                               *(sys.argv[1:] if argv is None else argv)])
+    r["command"] = module_command("benchmarks.proposer_agreement", argv)
     print(markdown(r))
     if args.json:
         atomic_write_json(args.json, r)

@@ -12,12 +12,11 @@ The data folder must be the one the model was trained on (its ``value.json`` com
 from __future__ import annotations
 
 import argparse
-import shlex
-import sys
 
 import numpy as np
 import torch
 
+from baselines.config_cli import module_command
 from dizco_agent.policy import CHECKPOINTS
 from dizco_agent.train import load_model
 from dizco_agent.train_models import held_out_split
@@ -49,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     r = value_accuracy(args.layout, args.data, args.windows, args.seed)
-    r["command"] = shlex.join(["python", "-m", "benchmarks.value_accuracy", *(sys.argv[1:] if argv is None else argv)])
+    r["command"] = module_command("benchmarks.value_accuracy", argv)
     print(f"{r['layout']}: {r['windows']} held-out windows, target {r['target_mean']:.1f} ± {r['target_std']:.1f}; "
           f"RMSE {r['rmse']:.2f}, R^2 {r['r2']:.3f}, correlation {r['correlation']:.3f}")
     if args.json:

@@ -17,13 +17,12 @@ command and its config.
 from __future__ import annotations
 
 import argparse
-import shlex
-import sys
 from dataclasses import fields, replace
 from pathlib import Path
 
 import torch
 
+from baselines.config_cli import module_command
 from baselines.registry import training_population
 
 from .config import ProposerConfig, ValueConfig, WorldModelConfig
@@ -96,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     # The proposer imitates the expert: in DAgger data its targets are the expert's labels.
     train_set = training_windows(args.layout, cfg.horizon, history, args.data,
                                  expert_labels=args.model == "proposer")
-    command = shlex.join(["python", "-m", "dizco_agent.train_models", *(sys.argv[1:] if argv is None else argv)])
+    command = module_command("dizco_agent.train_models", argv)
     run_dir = Path(args.run_dir) if args.run_dir else Path("runs") / args.layout / args.model
     model = train(args.model, cfg, train_set, run_dir,
                   TrainConfig(device=args.device), command=command, init=args.init)

@@ -55,7 +55,7 @@ from dizco_agent.config import SamplerConfig
 from dizco_envs.highway.scenario import PERCEPTION_DISTANCE, simulate_alone
 from dizco_envs.highway_merge_v0 import HighwayMergeParallelEnv, agent_index
 
-from .safety import DECISION_S, braking_paths, safe_actions
+from .safety import DECISION_S, SafetyRule, braking_paths, safe_actions
 from .world_model import DrivingWorldModel
 
 MODES = ("composed", "nearest", "product")
@@ -83,21 +83,18 @@ class DrivingPlannerConfig:
             raise ValueError(f"unknown planner mode {self.mode!r}; use one of {', '.join(MODES)}")
         if self.samples < 1:
             raise ValueError(f"samples must be >= 1, got {self.samples}")
-        if self.safety_ttc < 0:
-            raise ValueError(f"safety_ttc must be >= 0 seconds, got {self.safety_ttc}")
-        if self.safety_brake_gap < 0:
-            raise ValueError(f"safety_brake_gap must be >= 0 metres, got {self.safety_brake_gap}")
-        if self.safety_brake_gap > 0 and self.safety_ttc <= 0:
-            raise ValueError("safety_brake_gap needs safety_ttc > 0 (the time-to-collision rule still checks "
-                             f"the cars behind), got safety_ttc={self.safety_ttc}")
-        if self.safety_strict_lane_change and self.safety_brake_gap <= 0:
-            raise ValueError("safety_strict_lane_change needs safety_brake_gap > 0 (without the braking rule every "
-                             "action already keeps the time-to-collision margin)")
+        self.safety_rule   # built once here: the rule refuses bad values (safety.SafetyRule)
         if self.product_alpha <= 0:
             raise ValueError(f"product_alpha must be > 0 (a zero count would make log p = -inf), "
                              f"got {self.product_alpha}")
         if len(self.match_scale) != 4 or min(self.match_scale) <= 0:
             raise ValueError(f"match_scale needs 4 positive scales (x, y, vx, vy), got {self.match_scale}")
+
+    @property
+    def safety_rule(self) -> SafetyRule:
+        """The inverse planner's filter, from the ``safety_*`` fields (``safety.SafetyRule``)."""
+        return SafetyRule(ttc=self.safety_ttc, brake_gap=self.safety_brake_gap,
+                          strict_lane_change=self.safety_strict_lane_change)
 
 
 def select_conditions(state: np.ndarray, ego: int, mode: str, max_distance: float) -> np.ndarray:
@@ -141,27 +138,26 @@ def action_paths(vehicle, actions: list[int]) -> dict[int, np.ndarray]:
     return {a: simulate_alone(vehicle, [a], every_frame=True)[0] for a in sorted(actions)}
 
 
-def allowed_actions(paths: dict[int, np.ndarray], others: np.ndarray | None, safety_ttc: float,
-                    vehicle=None, brake_gap: float = 0.0, decel: np.ndarray | None = None,
-                    strict_lane_change: bool = False) -> list[int]:
-    """The actions of ``paths`` the planner may play: all of them, or with ``safety_ttc > 0`` and
-    other vehicles ``others`` (K, 7) present, the ``safe_actions``; with ``brake_gap > 0`` the cars
-    ahead are checked for braking room (the braking paths of ``vehicle``; ``decel`` (K,) the
+def allowed_actions(paths: dict[int, np.ndarray], others: np.ndarray | None, rule: SafetyRule = SafetyRule(),
+                    vehicle=None, decel: np.ndarray | None = None) -> list[int]:
+    """The actions of ``paths`` the planner may play: all of them, or with the filter ``rule`` on and
+    other vehicles ``others`` (K, 7) present, the ``safe_actions``; with ``rule.brake_gap > 0`` the
+    cars ahead are checked for braking room (the braking paths of ``vehicle``; ``decel`` (K,) the
     others' observed deceleration or None)."""
-    if safety_ttc > 0 and others is not None and len(others):
-        braking = braking_paths(vehicle, list(paths)) if brake_gap > 0 else None
-        return safe_actions(paths, others, safety_ttc, brake_gap, braking, decel, strict_lane_change)
+    if rule.on and others is not None and len(others):
+        braking = braking_paths(vehicle, list(paths)) if rule.brake_gap > 0 else None
+        return safe_actions(paths, others, rule, braking, decel)
     return sorted(paths)
 
 
 def inverse_plan(vehicle, target: np.ndarray, actions: list[int], match_scale=(1.0, 0.5, 1.0, 0.5),
-                 others: np.ndarray | None = None, safety_ttc: float = 0.0, brake_gap: float = 0.0,
-                 decel: np.ndarray | None = None, strict_lane_change: bool = False) -> int:
+                 others: np.ndarray | None = None, rule: SafetyRule = SafetyRule(),
+                 decel: np.ndarray | None = None) -> int:
     """The meta-action among ``actions`` whose 1 s outcome is closest to ``target`` (7 raw features);
-    with ``safety_ttc > 0`` only among ``safe_actions`` with respect to ``others`` (K, 7)."""
+    with the filter ``rule`` on, only among ``safe_actions`` with respect to ``others`` (K, 7)."""
     scale = np.asarray(match_scale, np.float64)
     paths = action_paths(vehicle, actions)
-    actions = allowed_actions(paths, others, safety_ttc, vehicle, brake_gap, decel, strict_lane_change)
+    actions = allowed_actions(paths, others, rule, vehicle, decel)
     best, best_d = actions[0], np.inf
     for a in sorted(actions):
         outcome = paths[a][-1]
@@ -218,8 +214,7 @@ class WorldModelPlanner:
         others = np.delete(state, i, axis=0)
         target = traj[:, 0].mean(axis=0)
         return inverse_plan(env.scenario.fleet[i], target, env.scenario.available_actions(i), self.cfg.match_scale,
-                            others=others, safety_ttc=self.cfg.safety_ttc, brake_gap=self.cfg.safety_brake_gap,
-                            decel=decel, strict_lane_change=self.cfg.safety_strict_lane_change)
+                            others=others, rule=self.cfg.safety_rule, decel=decel)
 
     def _act_product(self, env: HighwayMergeParallelEnv, i: int, state: np.ndarray,
                      decel: np.ndarray | None = None) -> int:
@@ -235,8 +230,7 @@ class WorldModelPlanner:
             cond = uncond[None]
         self.last_prediction = cond.reshape(-1, *cond.shape[2:])
         paths = action_paths(env.scenario.fleet[i], env.scenario.available_actions(i))
-        actions = allowed_actions(paths, np.delete(state, i, axis=0), cfg.safety_ttc, env.scenario.fleet[i],
-                                  cfg.safety_brake_gap, decel, cfg.safety_strict_lane_change)
+        actions = allowed_actions(paths, np.delete(state, i, axis=0), cfg.safety_rule, env.scenario.fleet[i], decel)
         outcomes = {a: paths[a][-1] for a in actions}
         p_cond = np.stack([vote_distribution(closest_actions(outcomes, c[:, 0], cfg.match_scale), actions,
                                              cfg.product_alpha) for c in cond])

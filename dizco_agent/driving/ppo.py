@@ -12,13 +12,13 @@ Hyper-parameters follow highway-env's SB3 PPO example (two 256-unit layers, lr 5
 from __future__ import annotations
 
 import argparse
-import shlex
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from baselines.config_cli import module_command
 from dizco_envs import highway_merge_v0
 from dizco_envs.atomic_file import atomic_write, atomic_write_json
 from dizco_envs.highway.scenario import MergeConfig
@@ -134,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
     if a.steps < 1:
         print("error: --steps must be positive", file=sys.stderr)
         return 2
-    command = "python -m dizco_agent.driving.ppo " + shlex.join(sys.argv[1:] if argv is None else argv)
+    command = module_command("dizco_agent.driving.ppo", argv)
     try:
         MergeConfig(target_speeds=tuple(a.target_speeds))                       # validates the grid
     except ValueError as e:

@@ -1,10 +1,10 @@
 """The inverse planner's safety filter (our addition, not the paper's): which meta-actions may be played.
 
 A one-step check of the ego's own exactly known motion (``simulate_alone``) against a myopic model
-of the other cars. Two longitudinal rules, one lateral one:
+of the other cars. Two longitudinal rules, one lateral one, chosen by a ``SafetyRule``:
 
-- time to collision (``min_ttc`` s): at the end of the action's 1 s, every car of the ego's lane,
-  ahead or behind, extrapolated at constant velocity, is at least ``min_ttc`` seconds from
+- time to collision (``ttc`` s): at the end of the action's 1 s, every car of the ego's lane,
+  ahead or behind, extrapolated at constant velocity, is at least ``ttc`` seconds from
   closing the bumper gap;
 - braking room (``brake_gap`` m > 0; replaces the time-to-collision rule for the cars ahead): the
   ego could still brake behind each car ahead of it - its path of the action followed by
@@ -36,6 +36,8 @@ m/s); ``others`` (K, 7); a path (F, 7), one row per simulation frame (15 per dec
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 DECISION_S = 1.0                   # one meta-action lasts 1 s (policy frequency 1 Hz)
@@ -48,6 +50,32 @@ SWEEP_MARGIN = (1.0, 0.5)          # m (along, across): slack of the swept check
 SLOWER = 4                         # DiscreteMetaAction's SLOWER
 LANE_CHANGES = (0, 2)              # DiscreteMetaAction's LANE_LEFT, LANE_RIGHT
 BRAKE_DECISIONS = 3                # SLOWER steps after the action: 30 -> 15 m/s on a 5 m/s grid
+
+
+@dataclass(frozen=True)
+class SafetyRule:
+    """Which filter the inverse planner applies (module docstring); the default is none, the paper's
+    planner. ``DrivingPlannerConfig.safety_rule`` builds it from the planner's flags."""
+
+    ttc: float = 0.0                   # s; > 0: the time-to-collision rule (0: no filter)
+    brake_gap: float = 0.0             # m; > 0: braking room for the cars ahead instead
+    strict_lane_change: bool = False   # with the braking rule: lane changes keep the margin ahead too
+
+    def __post_init__(self):
+        if self.ttc < 0:
+            raise ValueError(f"safety rule: ttc must be >= 0 seconds, got {self.ttc}")
+        if self.brake_gap < 0:
+            raise ValueError(f"safety rule: brake_gap must be >= 0 metres, got {self.brake_gap}")
+        if self.brake_gap > 0 and self.ttc <= 0:
+            raise ValueError("safety rule: brake_gap needs ttc > 0 (the time-to-collision rule still checks "
+                             f"the cars behind), got ttc={self.ttc}")
+        if self.strict_lane_change and self.brake_gap <= 0:
+            raise ValueError("safety rule: strict_lane_change needs brake_gap > 0 (without the braking rule "
+                             "every action already keeps the time-to-collision margin)")
+
+    @property
+    def on(self) -> bool:
+        return self.ttc > 0
 
 
 def time_to_collision(ego: np.ndarray, others: np.ndarray, same_lane: np.ndarray) -> tuple[float, float]:
@@ -114,18 +142,19 @@ def braking_gap(path: np.ndarray, others: np.ndarray, lanes: np.ndarray, decel: 
     return float(gap[mask].min()) if mask.any() else np.inf
 
 
-def safe_actions(outcomes: dict[int, np.ndarray], others: np.ndarray, min_ttc: float, brake_gap: float = 0.0,
-                 braking: dict[int, np.ndarray] | None = None, decel: np.ndarray | None = None,
-                 strict_lane_change: bool = False) -> list[int]:
-    """The actions whose outcome passes the filter (module docstring) with respect to ``others``
-    (K, 7); if none does, the ones with the largest time to collision (then the largest gap).
+def safe_actions(outcomes: dict[int, np.ndarray], others: np.ndarray, rule: SafetyRule,
+                 braking: dict[int, np.ndarray] | None = None, decel: np.ndarray | None = None) -> list[int]:
+    """The actions whose outcome passes the filter ``rule`` (module docstring; ``rule.ttc`` > 0)
+    with respect to ``others`` (K, 7); if none does, the ones with the largest time to collision
+    (then the largest gap).
 
     ``outcomes[a]`` is the ego's features after the action (7,), or its whole 1 s path (F, 7): then
-    the swept check applies too. With ``brake_gap > 0``, ``braking[a]`` is the path of the action
-    followed by ``BRAKE_DECISIONS`` SLOWER decisions (``braking_paths``) and ``decel`` (K,) the
-    others' current deceleration (None: constant velocity); cars ahead are then checked for
-    braking room instead of time to collision, except, with ``strict_lane_change``, by a lane
+    the swept check applies too. With ``rule.brake_gap > 0``, ``braking[a]`` is the path of the
+    action followed by ``BRAKE_DECISIONS`` SLOWER decisions (``braking_paths``) and ``decel`` (K,)
+    the others' current deceleration (None: constant velocity); cars ahead are then checked for
+    braking room instead of time to collision, except, with ``rule.strict_lane_change``, by a lane
     change, which must pass both; its fallbacks are then the keep-lane actions."""
+    min_ttc, brake_gap, strict_lane_change = rule.ttc, rule.brake_gap, rule.strict_lane_change
     now = np.asarray(others, np.float64).reshape(-1, 7)
     later = now.copy()
     later[:, 1:3] += later[:, 3:5] * DECISION_S

@@ -23,6 +23,7 @@ from typing import Any
 
 from safetensors.torch import load_file, save_file
 
+from baselines.config_cli import module_command
 from dizco_agent import train as core
 from dizco_envs.atomic_file import atomic_write, atomic_write_json
 
@@ -104,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
         import torch
         torch.set_num_threads(a.threads)
     # Recorded in checkpoints and the export: the module form, never this machine's file paths.
-    command = "python -m dizco_agent.driving.train " + shlex.join(sys.argv[1:] if argv is None else argv)
+    command = module_command("dizco_agent.driving.train", argv)
     try:
         cfg = DrivingWorldModelConfig(horizon=a.horizon, base_channels=a.base_channels,
                                       channel_mults=tuple(a.channel_mults), blocks_per_level=a.blocks_per_level,

@@ -12,8 +12,8 @@ from dizco_agent.config import SamplerConfig
 from dizco_agent.driving import dataset as ds
 from dizco_agent.driving.planner import (DrivingPlannerConfig, WorldModelPlanner, closest_actions, inverse_plan,
                                          product_choice, select_conditions, vote_distribution)
-from dizco_agent.driving.safety import (braking_gap, braking_paths, extrapolate_x, safe_actions, swept_overlap,
-                                        time_to_collision)
+from dizco_agent.driving.safety import (SafetyRule, braking_gap, braking_paths, extrapolate_x, safe_actions,
+                                        swept_overlap, time_to_collision)
 from dizco_agent.driving.train import KIND, export_world_model, load_world_model
 from dizco_agent.driving.world_model import DrivingWorldModel, DrivingWorldModelConfig
 from dizco_agent.models.diffusion import guided
@@ -279,13 +279,13 @@ def test_time_to_collision_ahead_behind_and_overlap():
 def test_safe_actions_filter_and_fallback():
     outcomes = {1: _car(130, 4, 30), 0: _car(130, 0.6, 30), 4: _car(127.5, 4, 25)}
     slow_ahead = _car(135, 4, 20)                       # at 155 in 1 s: IDLE leaves 20 m closing at 10 m/s
-    assert safe_actions(outcomes, slow_ahead[None], 1.5) == [0, 1, 4]
-    assert safe_actions(outcomes, slow_ahead[None], 3.0) == [0, 4]
+    assert safe_actions(outcomes, slow_ahead[None], SafetyRule(ttc=1.5)) == [0, 1, 4]
+    assert safe_actions(outcomes, slow_ahead[None], SafetyRule(ttc=3.0)) == [0, 4]
     # a car moving into the left lane blocks it now and 1 s later; nothing is safe at 10 s, so the
     # fallback is the largest time to collision (braking).
     merging = _car(132, 2.5, 20, vy=-2.0)
-    assert safe_actions(outcomes, np.stack([slow_ahead, merging]), 3.0) == [4]
-    assert safe_actions(outcomes, np.stack([slow_ahead, merging]), 10.0) == [4]
+    assert safe_actions(outcomes, np.stack([slow_ahead, merging]), SafetyRule(ttc=3.0)) == [4]
+    assert safe_actions(outcomes, np.stack([slow_ahead, merging]), SafetyRule(ttc=10.0)) == [4]
 
 
 def test_swept_check_catches_a_lane_change_across_a_car():
@@ -302,15 +302,15 @@ def test_swept_check_catches_a_lane_change_across_a_car():
     assert swept_overlap(paths[0], beside[None]) < 0 < swept_overlap(paths[1], beside[None])
     assert time_to_collision(paths[0][-1], beside[None] + np.r_[0, ego[3] - 15.0, 0, 0, 0, 0, 0],
                              np.array([True]))[0] == np.inf
-    assert 0 not in safe_actions(paths, beside[None], 3.0)
-    assert 0 in safe_actions({a: p[-1] for a, p in paths.items()}, beside[None], 3.0)
+    assert 0 not in safe_actions(paths, beside[None], SafetyRule(ttc=3.0))
+    assert 0 in safe_actions({a: p[-1] for a, p in paths.items()}, beside[None], SafetyRule(ttc=3.0))
 
 
 def test_a_car_on_the_ramp_counts_as_in_the_right_lane():
     idle = _car(130, 4, 30)                                       # the ego's 1 s outcomes, right lane
     ramp_car = _car(120, 8, 19)                                   # on the ramp, 10 m/s slower, ahead
-    assert safe_actions({1: idle, 0: _car(130, 0.6, 30)}, ramp_car[None], 3.0) == [0]
-    assert safe_actions({1: idle}, _car(120, 0, 19)[None], 3.0) == [1]   # the left lane is not the ramp
+    assert safe_actions({1: idle, 0: _car(130, 0.6, 30)}, ramp_car[None], SafetyRule(ttc=3.0)) == [0]
+    assert safe_actions({1: idle}, _car(120, 0, 19)[None], SafetyRule(ttc=3.0)) == [1]   # the left lane is not the ramp
 
 
 def test_safety_filter_overrides_the_target_only_when_unsafe():
@@ -322,10 +322,10 @@ def test_safety_filter_overrides_the_target_only_when_unsafe():
     faster = simulate_alone(v, [3])[0] if 3 in actions else simulate_alone(v, [1])[0]
     wall = _car(ego[1] + 25.0, ego[2], 0.0)             # a stopped car 25 m ahead in the ego's lane
     unsafe_pick = inverse_plan(v, faster, actions)
-    safe_pick = inverse_plan(v, faster, actions, others=wall[None], safety_ttc=2.0)
+    safe_pick = inverse_plan(v, faster, actions, others=wall[None], rule=SafetyRule(ttc=2.0))
     assert safe_pick != unsafe_pick
-    assert inverse_plan(v, faster, actions, others=np.zeros((1, 7)), safety_ttc=2.0) == unsafe_pick
-    with pytest.raises(ValueError, match="safety_ttc"):
+    assert inverse_plan(v, faster, actions, others=np.zeros((1, 7)), rule=SafetyRule(ttc=2.0)) == unsafe_pick
+    with pytest.raises(ValueError, match="ttc must be >= 0"):
         DrivingPlannerConfig(safety_ttc=-1.0)
 
 
@@ -428,8 +428,8 @@ def test_braking_rule_lets_the_ego_close_on_a_car_it_can_still_brake_behind():
     # 45 m ahead (40 m bumper gap), 10 m/s slower: in 1 s the gap is 30 m at 10 m/s closing (3 s to
     # collision): the 4 s rule forbids keeping the speed, but braking from there stops well short.
     lead = _car(ego[1] + 45.0, ego[2], ego[3] - 10.0)
-    assert 1 not in safe_actions(paths, lead[None], 4.0)
-    kept = safe_actions(paths, lead[None], 4.0, brake_gap=5.0, braking=braking)
+    assert 1 not in safe_actions(paths, lead[None], SafetyRule(ttc=4.0))
+    kept = safe_actions(paths, lead[None], SafetyRule(ttc=4.0, brake_gap=5.0), braking=braking)
     assert 1 in kept and 4 in kept
     assert braking_gap(braking[1], lead[None], np.full((3, 1), ego[2])) > 5.0
     # a stopped car 25 m ahead: braking in the lane cannot keep 5 m of room; what is allowed is the
@@ -437,13 +437,14 @@ def test_braking_rule_lets_the_ego_close_on_a_car_it_can_still_brake_behind():
     wall = _car(ego[1] + 25.0, ego[2], 0.0)
     room = {a: braking_gap(braking[a], wall[None], np.full((3, 1), ego[2])) for a in braking}
     assert max(room[a] for a in room if a != 0) < 5.0
-    allowed = safe_actions(paths, wall[None], 4.0, brake_gap=5.0, braking=braking)
+    allowed = safe_actions(paths, wall[None], SafetyRule(ttc=4.0, brake_gap=5.0), braking=braking)
     expected = [0] if room[0] >= 5.0 else [max(room, key=room.get)]
     assert allowed == expected and 1 not in allowed
     # the same lead braking hard (6 m/s^2) leaves no room to keep the speed
-    assert 1 not in safe_actions(paths, lead[None], 4.0, brake_gap=5.0, braking=braking, decel=np.array([-6.0]))
+    assert 1 not in safe_actions(paths, lead[None], SafetyRule(ttc=4.0, brake_gap=5.0), braking=braking,
+                                 decel=np.array([-6.0]))
     with pytest.raises(ValueError, match="braking paths"):
-        safe_actions(paths, lead[None], 4.0, brake_gap=5.0)
+        safe_actions(paths, lead[None], SafetyRule(ttc=4.0, brake_gap=5.0))
 
 
 def test_braking_rule_leaves_the_cars_behind_to_the_time_to_collision_rule():
@@ -451,7 +452,7 @@ def test_braking_rule_leaves_the_cars_behind_to_the_time_to_collision_rule():
     # 20 m behind in the ego's lane, 10 m/s faster: the braking rule ignores it, the 4 s rule does not
     chaser = _car(ego[1] - 20.0, ego[2], ego[3] + 10.0)
     assert braking_gap(braking[1], chaser[None], np.full((3, 1), ego[2])) == np.inf
-    assert 4 not in safe_actions(paths, chaser[None], 4.0, brake_gap=5.0, braking=braking)
+    assert 4 not in safe_actions(paths, chaser[None], SafetyRule(ttc=4.0, brake_gap=5.0), braking=braking)
 
 
 def test_strict_lane_change_keeps_the_margin_ahead_in_the_target_lane_and_falls_back_in_lane():
@@ -460,25 +461,29 @@ def test_strict_lane_change_keeps_the_margin_ahead_in_the_target_lane_and_falls_
     assert 0 in paths and abs(paths[0][-1, 2] - left) < 2.0         # LANE_LEFT ends in the left lane
     # the left lane's car 45 m ahead, 10 m/s slower: room to brake behind it, but 3 s to collision
     slow_left = _car(ego[1] + 45.0, left, ego[3] - 10.0)
-    assert 0 in safe_actions(paths, slow_left[None], 4.0, brake_gap=5.0, braking=braking)
-    strict = safe_actions(paths, slow_left[None], 4.0, brake_gap=5.0, braking=braking, strict_lane_change=True)
+    assert 0 in safe_actions(paths, slow_left[None], SafetyRule(ttc=4.0, brake_gap=5.0), braking=braking)
+    strict = safe_actions(paths, slow_left[None], SafetyRule(ttc=4.0, brake_gap=5.0, strict_lane_change=True),
+                          braking=braking)
     assert 0 not in strict and 1 in strict                          # keeping the lane is still fine
     # stopped cars 25 m ahead in both lanes: nothing passes; the strict fallback brakes in the lane
     walls = np.stack([_car(ego[1] + 25.0, ego[2], 0.0), _car(ego[1] + 25.0, left, 0.0)])
-    strict = safe_actions(paths, walls, 4.0, brake_gap=5.0, braking=braking, strict_lane_change=True)
+    strict = safe_actions(paths, walls, SafetyRule(ttc=4.0, brake_gap=5.0, strict_lane_change=True), braking=braking)
     room = {a: min(braking_gap(braking[a], w[None], np.full((3, 1), w[2])) for w in walls) for a in braking}
     assert all(r < 5.0 for r in room.values())
     keep = {a: r for a, r in room.items() if a not in (0, 2)}
     assert strict == [max(keep, key=keep.get)] == [4]
-    with pytest.raises(ValueError, match="safety_strict_lane_change needs"):
+    with pytest.raises(ValueError, match="strict_lane_change needs brake_gap"):
         DrivingPlannerConfig(safety_ttc=4.0, safety_strict_lane_change=True)
 
 
 def test_planner_config_validates_the_braking_rule_and_reads_decelerations():
-    with pytest.raises(ValueError, match="safety_brake_gap must be"):
+    with pytest.raises(ValueError, match="brake_gap must be >= 0"):
         DrivingPlannerConfig(safety_ttc=4.0, safety_brake_gap=-1.0)
-    with pytest.raises(ValueError, match="needs safety_ttc"):
+    with pytest.raises(ValueError, match="brake_gap needs ttc > 0"):
         DrivingPlannerConfig(safety_brake_gap=5.0)
+    rule = DrivingPlannerConfig(safety_ttc=4.0, safety_brake_gap=5.0, safety_strict_lane_change=True).safety_rule
+    assert rule == SafetyRule(ttc=4.0, brake_gap=5.0, strict_lane_change=True) and rule.on
+    assert not DrivingPlannerConfig().safety_rule.on
     planner = WorldModelPlanner(DrivingWorldModel(TINY), DrivingPlannerConfig(safety_ttc=4.0, safety_brake_gap=5.0,
                                                             safety_lead_decel=True))
     scene = np.stack([_car(100, 4, 30), _car(140, 4, 25), np.zeros(7)])

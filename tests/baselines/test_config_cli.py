@@ -69,3 +69,13 @@ def test_ppo_records_a_command_that_rebuilds_its_config():
     line = ppo_command_line(cfg)
     assert line.startswith("python -m baselines.ppo --layout multi_strategy --name fcp_s1")
     assert ppo_parse_args(shlex.split(line)[3:]) == cfg
+
+
+def test_module_command_quotes_drops_and_reads_the_process_arguments(monkeypatch):
+    got = config_cli.module_command("benchmarks.driving", ["--json", "a b.json", "--no-progress", "--seed", "3"],
+                                    drop=("--no-progress",))
+    assert got == "python -m benchmarks.driving --json 'a b.json' --seed 3"
+    assert shlex.split(got)[3:] == ["--json", "a b.json", "--seed", "3"]
+    monkeypatch.setattr("sys.argv", ["driving.py", "--episodes", "2"])
+    assert config_cli.module_command("benchmarks.driving") == "python -m benchmarks.driving --episodes 2"
+    assert config_cli.module_command("benchmarks.driving", []) == "python -m benchmarks.driving"

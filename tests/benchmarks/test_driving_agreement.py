@@ -8,6 +8,7 @@ import pytest
 
 from benchmarks import driving_agreement
 from benchmarks.driving_agreement import override_cause, summarise
+from dizco_agent.driving.safety import SafetyRule
 
 
 def _car(x, y, vx):
@@ -18,12 +19,12 @@ def test_an_override_is_blamed_on_the_ramp_only_when_the_action_passes_without_i
     faster, idle = _car(130, 4, 30), _car(126, 4, 26)               # the ego's 1 s outcomes, right lane
     paths = {1: idle, 3: faster}
     ramp_car = _car(150, 8, 20)                                     # on the ramp, ahead, slower
-    assert override_cause(paths, ramp_car[None], 3, 4.0) == "ramp"
+    assert override_cause(paths, ramp_car[None], 3, SafetyRule(ttc=4.0)) == "ramp"
     slow_ahead = _car(150, 4, 20)                                   # the same car in the right lane
-    assert override_cause(paths, np.stack([ramp_car, slow_ahead]), 3, 4.0) == "traffic"
-    assert override_cause(paths, slow_ahead[None], 3, 4.0) == "traffic"
+    assert override_cause(paths, np.stack([ramp_car, slow_ahead]), 3, SafetyRule(ttc=4.0)) == "traffic"
+    assert override_cause(paths, slow_ahead[None], 3, SafetyRule(ttc=4.0)) == "traffic"
     far_ahead = _car(400, 4, 29)                                    # a highway car that does not block
-    assert override_cause(paths, np.stack([ramp_car, far_ahead]), 3, 4.0) == "ramp"
+    assert override_cause(paths, np.stack([ramp_car, far_ahead]), 3, SafetyRule(ttc=4.0)) == "ramp"
 
 
 def test_summary_shares_add_up():
@@ -57,4 +58,4 @@ def test_bad_arguments(capsys):
     assert driving_agreement.main(["--n-vehicles", "11"]) == 2
     assert "n_vehicles" in capsys.readouterr().err
     assert driving_agreement.main(["--safety-ttc", "-1"]) == 2
-    assert "safety_ttc must be >= 0" in capsys.readouterr().err
+    assert "ttc must be >= 0" in capsys.readouterr().err

@@ -84,9 +84,9 @@ def test_idm_row_is_highway_env_driving():
 @pytest.mark.parametrize("argv, message", [(["--n-vehicles", "11"], "n_vehicles"),
                                            (["--methods", "ppo", "--ppo", "missing.zip"], "no PPO model"),
                                            (["--methods", "dizco_composed", "--safety-brake-gap", "5"],
-                                            "needs safety_ttc"),
+                                            "brake_gap needs ttc > 0"),
                                            (["--methods", "dizco_composed", "--safety-ttc", "4",
-                                             "--safety-strict-lane-change"], "needs safety_brake_gap")])
+                                             "--safety-strict-lane-change"], "strict_lane_change needs brake_gap")])
 def test_bad_arguments(argv, message, capsys):
     assert driving.main(argv + ["--no-progress"]) == 2
     assert message in capsys.readouterr().err
