@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections import Counter
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -33,8 +34,9 @@ from baselines.config_cli import module_command
 from baselines.tree_search import OptimisticPlanner, TreeSearchConfig
 from dizco_agent.config import SamplerConfig
 from dizco_agent.driving.dataset import ExpertDataConfig
-from dizco_agent.driving.planner import DrivingPlannerConfig, WorldModelPlanner, action_paths, inverse_plan
-from dizco_agent.driving.safety import RAMP_Y, SafetyRule, safe_actions
+from dizco_agent.driving.planner import (DrivingPlannerConfig, WorldModelPlanner, action_paths, allowed_actions,
+                                         inverse_plan)
+from dizco_agent.driving.safety import RAMP_Y, SafetyRule
 from dizco_envs import highway_merge_v0
 from dizco_envs.atomic_file import atomic_write_json
 from dizco_envs.highway.scenario import ACTIONS, TARGET_SPEEDS
@@ -44,16 +46,17 @@ from .driving import EGO, _n_list
 TOP_TRIPLES = 8
 
 
-def override_cause(paths: dict[int, np.ndarray], others: np.ndarray, model_action: int, rule: SafetyRule) -> str:
-    """Why the filter did not let ``model_action`` through (``paths``: each action's 1 s path;
-    ``others`` (K, 7) the other cars): ``ramp`` when it passes once the cars on the access ramp are
-    left out, ``traffic`` otherwise."""
+def override_cause(paths: dict[int, np.ndarray], others: np.ndarray, model_action: int, rule: SafetyRule,
+                   vehicle=None) -> str:
+    """Why the filter ``rule`` did not let ``model_action`` through (``paths``: each action's 1 s
+    path; ``others`` (K, 7) the other cars; ``vehicle``: the ego, for the braking rule's paths):
+    ``ramp`` when it passes once the cars on the access ramp are left out, ``traffic`` otherwise."""
     highway = others[others[:, 2] <= RAMP_Y]
     if len(highway) == len(others):
         return "traffic"
     if not len(highway):
         return "ramp"
-    return "ramp" if model_action in safe_actions(paths, highway, rule) else "traffic"
+    return "ramp" if model_action in allowed_actions(paths, highway, rule, vehicle) else "traffic"
 
 
 def agreement_episode(planner: WorldModelPlanner, expert: OptimisticPlanner, n_vehicles: int, seed: int,
@@ -76,7 +79,8 @@ def agreement_episode(planner: WorldModelPlanner, expert: OptimisticPlanner, n_v
                "speed": float(state[0, 3]), "cause": None}
         if played != model:
             paths = action_paths(env.scenario.fleet[0], env.scenario.available_actions(0))
-            rec["cause"] = override_cause(paths, np.delete(state, 0, axis=0), model, planner.cfg.safety_rule)
+            rec["cause"] = override_cause(paths, np.delete(state, 0, axis=0), model, planner.cfg.safety_rule,
+                                          env.scenario.fleet[0])
         out.append(rec)
         previous = played
         env.step({EGO: played})
@@ -112,6 +116,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--samples", type=int, default=4)
     p.add_argument("--sampler-steps", type=int, default=4)
     p.add_argument("--safety-ttc", type=float, default=4.0, help="the planner's filter (0: off)")
+    p.add_argument("--safety-brake-gap", type=float, default=0.0, metavar="M",
+                   help="the braking rule for the cars ahead (as benchmarks.driving; 0: off)")
+    p.add_argument("--safety-strict-lane-change", action="store_true",
+                   help="with the braking rule: lane changes keep the time to collision ahead too")
     p.add_argument("--target-speeds", type=float, nargs="+", default=[10.0, 15.0, 20.0, 25.0, 30.0], metavar="V",
                    help=f"vehicle_0's speed grid (merge-v0: {' '.join(f'{v:g}' for v in TARGET_SPEEDS)})")
     p.add_argument("--json", default=None)
@@ -123,6 +131,8 @@ def main(argv: list[str] | None = None) -> int:
         if a.episodes < 1:
             raise ValueError("--episodes must be >= 1")
         cfg = DrivingPlannerConfig(mode=a.mode, samples=a.samples, safety_ttc=a.safety_ttc,
+                                   safety_brake_gap=a.safety_brake_gap,
+                                   safety_strict_lane_change=a.safety_strict_lane_change,
                                    sampler=SamplerConfig(steps=a.sampler_steps), seed=a.seed)
         expert = OptimisticPlanner(TreeSearchConfig(budget=a.budget,
                                                     lane_change_cost=ExpertDataConfig.lane_change_cost))
@@ -143,7 +153,8 @@ def main(argv: list[str] | None = None) -> int:
     if a.json:
         command = module_command("benchmarks.driving_agreement", argv)
         atomic_write_json(Path(a.json), {"command": command, "mode": a.mode, "episodes": a.episodes, "seed": a.seed,
-                                         "safety_ttc": a.safety_ttc, "rows": rows})
+                                         "safety_ttc": a.safety_ttc, "safety": asdict(cfg.safety_rule),
+                                         "rows": rows})
     print(f"{'N':>2s} {'decisions':>9s} {'model=expert':>12s} {'played=expert':>13s} {'overridden':>10s} "
           f"{'of expert':>9s} {'ramp':>5s} {'traffic':>7s} {'speed':>6s}")
     for r in rows:

@@ -5,6 +5,9 @@ AdamW steps with gradient clipping, an EMA copy of the weights (what is sampled 
 periodic atomic checkpoints that a later call resumes from. Every step seeds the RNG from
 (seed, step), so the batch indices, noise levels and condition dropout of step k are the same
 whether or not the run was interrupted before it: a resumed run reproduces an uninterrupted one.
+Bit for bit only on the same floating-point kernels, though: a run with 2 torch threads instead of
+1 differs by 4e-7 after 300 steps, and training amplifies that, so every checkpoint records the
+platforms it was trained on (``training_platform``: torch version, threads, device, CPU).
 
 Data: any ``Dataset``-like object (``__len__``, ``__getitem__`` -> dict), optionally with
 ``get_batch(indices) -> dict`` for vectorised batching. A window is a dict with
@@ -14,7 +17,7 @@ Data: any ``Dataset``-like object (``__len__``, ``__getitem__`` -> dict), option
 Files, under ``run_dir``:
 
 - ``checkpoints/step_XXXXXXXX.{safetensors,pt,json}``: fp32 model + EMA weights, optimizer
-  state, and JSON (kind, configs, step, command, loss log, wall time). The JSON is written last
+  state, and JSON (kind, configs, step, command, loss log, wall time, platforms). The JSON is written last
   and marks a complete checkpoint; the newest complete one is resumed.
 - ``loss.png``: the loss curve so far.
 
@@ -26,6 +29,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import json
+import platform
 import shlex
 import sys
 import time
@@ -106,6 +110,30 @@ def get_batch(dataset, indices: torch.Tensor) -> dict[str, Any]:
     return {k: torch.as_tensor(v) if isinstance(v, (torch.Tensor, np.ndarray)) else v for k, v in batch.items()}
 
 
+def _cpu_model() -> str:
+    try:        # Linux names the CPU model here; elsewhere platform's answer (often just the ISA)
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def training_platform(device: torch.device | str = "cpu") -> dict[str, Any]:
+    """What decides a run's floating-point results besides its command: torch version and threads,
+    device and CPU model. Reruns are bitwise equal only where these are equal."""
+    return {"torch": torch.__version__, "torch_threads": torch.get_num_threads(), "device": str(device),
+            "cpu": _cpu_model()}
+
+
+def run_platforms(run_dir: str | Path) -> list[dict[str, Any]]:
+    """The platforms the newest checkpoint of ``run_dir`` was trained on (more than one when it was
+    resumed elsewhere); [] for a run without one, or made before they were recorded."""
+    ckpt = latest_checkpoint(Path(run_dir))
+    return json.loads(ckpt.with_suffix(".json").read_text()).get("platforms", []) if ckpt else []
+
+
 def _step_seed(seed: int, step: int) -> int:
     return (seed * 1_000_003 + step) % (2 ** 63)
 
@@ -176,7 +204,7 @@ def train(kind: str, model_cfg: ModelConfig, dataset, run_dir: str | Path, loop:
     ema = copy.deepcopy(model).requires_grad_(False)
     opt = torch.optim.AdamW(model.parameters(), lr=model_cfg.lr, weight_decay=loop.weight_decay)
 
-    start, losses, wall = 0, [], 0.0
+    start, losses, wall, platforms = 0, [], 0.0, []
     ckpt = latest_checkpoint(run_dir)
     if ckpt is not None:
         meta = json.loads(ckpt.with_suffix(".json").read_text())
@@ -195,6 +223,7 @@ def train(kind: str, model_cfg: ModelConfig, dataset, run_dir: str | Path, loop:
         ema.load_state_dict({k[4:]: v for k, v in tensors.items() if k.startswith("ema.")})
         opt.load_state_dict(torch.load(ckpt.with_suffix(".pt"), map_location=device, weights_only=True))
         start, losses, wall = meta["step"], meta["losses"], meta.get("wall_seconds", 0.0)
+        platforms = meta.get("platforms", [])
     elif init is not None:
         start_from, _ = load_model(init, kind=kind, layout=model_cfg.layout, device=str(device))
         # A proposer may also grow its history: the older states start with zero weight.
@@ -214,6 +243,8 @@ def train(kind: str, model_cfg: ModelConfig, dataset, run_dir: str | Path, loop:
         model.fit_normalizer(get_batch(dataset, chunk) for chunk in idx.split(256))
         ema.load_state_dict(model.state_dict())
 
+    if training_platform(device) not in platforms:
+        platforms = [*platforms, training_platform(device)]
     from tqdm import tqdm
     bar = tqdm(range(start, total), initial=start, total=total, desc=kind, disable=not loop.progress)
     window: list[float] = []
@@ -243,7 +274,7 @@ def train(kind: str, model_cfg: ModelConfig, dataset, run_dir: str | Path, loop:
         if (step + 1) % loop.checkpoint_every == 0 or step + 1 == total:
             meta = {"format_version": FORMAT_VERSION, "kind": kind, "config": asdict(model_cfg),
                     "train": asdict(loop), "step": step + 1, "command": command, "losses": losses,
-                    "wall_seconds": wall + time.monotonic() - t0}
+                    "wall_seconds": wall + time.monotonic() - t0, "platforms": platforms}
             _save_checkpoint(run_dir, model, ema, opt, meta, loop.keep_checkpoints)
     bar.close()
     return ema.eval()

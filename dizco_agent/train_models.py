@@ -11,8 +11,9 @@
 Windows come from ``runs/<layout>/data`` (``WindowDataset``; 5% of episodes held out for the
 accuracy benchmarks, split by episode with a fixed seed). The world model's partner embedding
 has one row per manifest id plus the dropped id. Runs resume from ``runs/<layout>/<model>/``;
-the final EMA model is exported to ``dizco_agent/checkpoints/<layout>/<model>.*`` with this
-command and its config.
+the final EMA model is exported to ``dizco_agent/checkpoints/<layout>/<model>.*`` (the shipped
+one: an experiment that must not replace it names another stem with ``--export``) with this
+command, its config and the platforms it was trained on.
 """
 from __future__ import annotations
 
@@ -29,7 +30,7 @@ from .config import ProposerConfig, ValueConfig, WorldModelConfig
 from .dataset import default_data_dir
 from .windows import WindowDataset
 from .policy import CHECKPOINTS
-from .train import TrainConfig, export_model, train
+from .train import TrainConfig, export_model, run_platforms, train
 
 HELD_OUT_FRAC = 0.05
 CONFIGS = {"world_model": WorldModelConfig, "proposer": ProposerConfig, "value": ValueConfig}
@@ -74,6 +75,8 @@ def main(argv: list[str] | None = None) -> int:
                         "(default: the config's); with --init from a shorter one the older states start at zero weight")
     parser.add_argument("--run-dir", help="checkpoints (default: runs/<layout>/<model>; a run with another "
                                           "config needs its own)")
+    parser.add_argument("--export", help="file stem of the exported model (default: the shipped "
+                                         "dizco_agent/checkpoints/<layout>/<model>, which it replaces)")
     args = parser.parse_args(argv)
     if args.path_planes and args.model != "world_model":
         parser.error("--path-planes applies to --model world_model only")
@@ -99,8 +102,10 @@ def main(argv: list[str] | None = None) -> int:
     run_dir = Path(args.run_dir) if args.run_dir else Path("runs") / args.layout / args.model
     model = train(args.model, cfg, train_set, run_dir,
                   TrainConfig(device=args.device), command=command, init=args.init)
-    stem = export_model(model, args.model, CHECKPOINTS / args.layout / args.model, command=command,
-                        extra={"config_fields": [f.name for f in fields(cls)]})
+    target = Path(args.export) if args.export else CHECKPOINTS / args.layout / args.model
+    target.parent.mkdir(parents=True, exist_ok=True)
+    stem = export_model(model, args.model, target, command=command,
+                        extra={"config_fields": [f.name for f in fields(cls)], "platforms": run_platforms(run_dir)})
     print(f"exported {stem}")
     return 0
 

@@ -120,7 +120,8 @@ def main(argv: list[str] | None = None) -> int:
     model = core.train(KIND, cfg, windows, a.run_dir, loop, command=command)
     if a.export:
         stem = export_world_model(model.cpu(), a.export, command=command,
-                                  extra={"windows": len(windows), "data": Path(a.data).name})
+                                  extra={"windows": len(windows), "data": Path(a.data).name,
+                                         "platforms": core.run_platforms(a.run_dir)})
         print(f"exported {stem}.safetensors", file=sys.stderr)
     return 0
 

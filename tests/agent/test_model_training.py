@@ -12,7 +12,8 @@ from dizco_agent.models.diffusion import Condition
 from dizco_agent.models.proposer import ActionProposer
 from dizco_agent.models.world_model import WorldModel
 from dizco_agent.train import (
-    CheckpointError, TrainConfig, export_model, latest_checkpoint, load_model, train,
+    CheckpointError, TrainConfig, export_model, latest_checkpoint, load_model, run_platforms, train,
+    training_platform,
 )
 from tests.agent.model_stubs import H, SyntheticWindows, batch_of, tiny_proposer, tiny_wm
 
@@ -101,6 +102,26 @@ def test_training_resumes_exactly(tmp_path):
     assert len(list((tmp_path / "b" / "checkpoints").glob("*.json"))) == 2     # older ones pruned
     with pytest.raises(CheckpointError, match="another model"):
         train("proposer", replace(cfg, base_channels=8), ds, tmp_path / "b", loop)
+
+
+def test_checkpoints_record_each_platform_a_run_was_trained_on(tmp_path):
+    ds = SyntheticWindows("counter_circuit", 6)
+    cfg = tiny_proposer(train_steps=2)
+    threads = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        train("proposer", cfg, ds, tmp_path, QUIET)
+        assert run_platforms(tmp_path) == [training_platform("cpu")]
+        first = run_platforms(tmp_path)[0]
+        assert first["torch"] == torch.__version__ and first["torch_threads"] == 1 and first["cpu"]
+        torch.set_num_threads(2)                     # resumed with other kernels: both are kept
+        train("proposer", replace(cfg, train_steps=4), ds, tmp_path, QUIET)
+        assert [p["torch_threads"] for p in run_platforms(tmp_path)] == [1, 2]
+        train("proposer", replace(cfg, train_steps=5), ds, tmp_path, QUIET)   # same platform: no repeat
+        assert len(run_platforms(tmp_path)) == 2
+    finally:
+        torch.set_num_threads(threads)
+    assert run_platforms(tmp_path / "none") == []
 
 
 def test_bf16_training_and_sampling_run(tmp_path):

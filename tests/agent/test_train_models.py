@@ -2,12 +2,14 @@
 from __future__ import annotations
 
 import pytest
+import torch
 
 from baselines.registry import PartnerEntry
 from dizco_agent import train_models
 from dizco_agent.config import DataConfig
 from dizco_agent.dataset import generate
 from dizco_agent.policy import DizcoPolicy
+from dizco_agent.train import load_model
 from dizco_envs import overcooked_v0
 
 PARTNERS = [PartnerEntry("scripted_onion_first", 0), PartnerEntry("scripted_dish_runner", 1)]
@@ -42,6 +44,17 @@ def test_train_export_and_plan(workspace):
     assert agent.runtime.stats.plans >= 1
     meta = (workspace / "ckpt" / "counter_circuit" / "world_model.json").read_text()
     assert "python -m dizco_agent.train_models" in meta and '"num_partners": 2' in meta
+
+
+def test_export_elsewhere_leaves_the_shipped_model_alone(workspace):
+    args = ["--layout", "counter_circuit", "--model", "proposer", "--steps", "2"]
+    assert train_models.main(args) == 0
+    shipped = (workspace / "ckpt" / "counter_circuit" / "proposer.safetensors").read_bytes()
+    assert train_models.main(args + ["--steps", "3", "--export", "runs/exp/proposer_3"]) == 0
+    assert (workspace / "ckpt" / "counter_circuit" / "proposer.safetensors").read_bytes() == shipped
+    _, meta = load_model(workspace / "runs" / "exp" / "proposer_3", kind="proposer", layout="counter_circuit")
+    assert meta["config"]["train_steps"] == 3 and "--export runs/exp/proposer_3" in meta["command"]
+    assert meta["platforms"] and meta["platforms"][0]["torch"] == torch.__version__
 
 
 def test_missing_dataset_is_a_clear_error(tmp_path, monkeypatch):

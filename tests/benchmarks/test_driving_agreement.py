@@ -39,13 +39,15 @@ def test_summary_shares_add_up():
     assert r["triples"][0]["share"] == 0.25 and len(r["triples"]) == 4
 
 
-@pytest.mark.parametrize("ttc", [0.0, 4.0])
-def test_short_run(tmp_path, capsys, ttc):
+@pytest.mark.parametrize("ttc, braking", [(0.0, []), (4.0, []),
+                                         (4.0, ["--safety-brake-gap", "5", "--safety-strict-lane-change"])])
+def test_short_run(tmp_path, capsys, ttc, braking):
     out = tmp_path / "agreement.json"
     assert driving_agreement.main(["--n-vehicles", "2", "--episodes", "1", "--horizon", "4", "--budget", "5",
-                                   "--safety-ttc", str(ttc), "--json", str(out)]) == 0
+                                   "--safety-ttc", str(ttc), *braking, "--json", str(out)]) == 0
     doc = json.loads(out.read_text())
     assert doc["command"].startswith("python -m benchmarks.driving_agreement --n-vehicles 2")
+    assert doc["safety"] == {"ttc": ttc, "brake_gap": 5.0 if braking else 0.0, "strict_lane_change": bool(braking)}
     (row,) = doc["rows"]
     assert row["decisions"] >= 1 and 0.0 <= row["model_agrees"] <= 1.0
     assert row["overridden_by_ramp"] + row["overridden_by_traffic"] == pytest.approx(row["overridden"])
@@ -59,3 +61,5 @@ def test_bad_arguments(capsys):
     assert "n_vehicles" in capsys.readouterr().err
     assert driving_agreement.main(["--safety-ttc", "-1"]) == 2
     assert "ttc must be >= 0" in capsys.readouterr().err
+    assert driving_agreement.main(["--safety-strict-lane-change"]) == 2
+    assert "strict_lane_change needs brake_gap" in capsys.readouterr().err
