@@ -243,8 +243,9 @@ def train(kind: str, model_cfg: ModelConfig, dataset, run_dir: str | Path, loop:
         model.fit_normalizer(get_batch(dataset, chunk) for chunk in idx.split(256))
         ema.load_state_dict(model.state_dict())
 
-    if training_platform(device) not in platforms:
-        platforms = [*platforms, training_platform(device)]
+    here = training_platform(device)
+    if here not in platforms:                  # resumed elsewhere: the run spans both
+        platforms = [*platforms, here]
     from tqdm import tqdm
     bar = tqdm(range(start, total), initial=start, total=total, desc=kind, disable=not loop.progress)
     window: list[float] = []
