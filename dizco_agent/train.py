@@ -6,7 +6,7 @@ periodic atomic checkpoints that a later call resumes from. Every step seeds the
 (seed, step), so the batch indices, noise levels and condition dropout of step k are the same
 whether or not the run was interrupted before it: a resumed run reproduces an uninterrupted one.
 Bit for bit only on the same floating-point kernels, though: a run with 2 torch threads instead of
-1 differs by 4e-7 after 300 steps, and training amplifies that, so every checkpoint records the
+1 differs by 3.6e-7 after 300 steps, and training amplifies that, so every checkpoint records the
 platforms it was trained on (``training_platform``: torch version, threads, device, CPU).
 
 Data: any ``Dataset``-like object (``__len__``, ``__getitem__`` -> dict), optionally with
