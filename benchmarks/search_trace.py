@@ -1,6 +1,7 @@
 """What the search sees while DiZCo plays: ties, the candidate chosen, and where the reward is.
 
     python -m benchmarks.search_trace --layout counter_circuit [--partner bc_train] [--frames]
+    python -m benchmarks.search_trace --layout counter_circuit --num-candidates 10 --sims 5   # the paper's budget
 
 Plays one synchronous episode of the shipped agent with a training partner and records every
 search: how often all I candidates tie (so the tie-break, candidate 0, decides), how often a
@@ -61,11 +62,15 @@ class _Watched:
         return out
 
 
-def trace(layout: str, partner: str, frames: bool, seed: int, steps: int, agent: DizcoPolicy | None = None) -> dict:
+def trace(layout: str, partner: str, frames: bool, seed: int, steps: int, agent: DizcoPolicy | None = None,
+          num_candidates: int | None = None, sims: int | None = None) -> dict:
+    """One episode's searches; ``num_candidates`` / ``sims`` (I, J) replace the shipped budget."""
     if partner in HELD_OUT:
         raise ValueError(f"{partner!r} is held out; trace with a training partner")
     if agent is None:
-        agent = DizcoPolicy.from_pretrained(layout, synchronous=True, seed=seed, score_grounded=not frames)
+        budget = {k: v for k, v in (("num_candidates", num_candidates), ("sims_per_candidate", sims)) if v}
+        agent = DizcoPolicy.from_pretrained(layout, synchronous=True, seed=seed, score_grounded=not frames,
+                                            **budget)
     recorder = RecordingReward(agent.reward)
     agent.reward = recorder
     watched = _Watched(agent)
@@ -78,7 +83,9 @@ def trace(layout: str, partner: str, frames: bool, seed: int, steps: int, agent:
     per_step = np.concatenate([c for c in recorder.calls if c.shape[1] == horizon])
     blocks = per_step[:, : horizon // 4 * 4].reshape(len(per_step), -1, 4).sum(axis=2).mean(axis=0)
     return {"layout": layout, "partner": partner, "scored_on": "frames" if frames else "real successors",
-            "seed": seed, "steps": steps, "episode_return": float(result.returns[0]), "searches": len(watched.searches),
+            "seed": seed, "steps": steps, "num_candidates": agent.planner_cfg.num_candidates,
+            "sims_per_candidate": agent.planner_cfg.sims_per_candidate,
+            "episode_return": float(result.returns[0]), "searches": len(watched.searches),
             "all_tied": float(tied.mean()), "all_tied_at_zero": float((tied & (best[:, 0] == 0)).mean()),
             "chose_other_than_0": float((chosen != 0).mean()),
             "reward_per_4_steps": [round(float(x), 3) for x in blocks]}
@@ -87,10 +94,13 @@ def trace(layout: str, partner: str, frames: bool, seed: int, steps: int, agent:
 def main(argv: Sequence[str] | None = None) -> None:
     p = diagnostic_parser(__doc__, seed=7000)
     p.add_argument("--frames", action="store_true", help="score on the imagined frames (Algorithm 1)")
+    p.add_argument("--num-candidates", type=int, help="I (default: the shipped planner's)")
+    p.add_argument("--sims", type=int, help="J, world-model simulations per candidate (default: the shipped planner's)")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     try:
-        out = trace(args.layout, args.partner, args.frames, args.seed, args.steps)
+        out = trace(args.layout, args.partner, args.frames, args.seed, args.steps,
+                    num_candidates=args.num_candidates, sims=args.sims)
     except ValueError as e:
         raise SystemExit(f"error: {e}") from None
     for k, v in out.items():

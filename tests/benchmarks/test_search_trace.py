@@ -28,6 +28,7 @@ def test_trace_records_every_search_of_the_episode():
     assert len(out["reward_per_4_steps"]) == agent.planner_cfg.horizon // 4
     assert 0.0 <= out["all_tied_at_zero"] <= out["all_tied"] <= 1.0
     assert out["scored_on"] == "real successors" and out["episode_return"] >= 0
+    assert (out["num_candidates"], out["sims_per_candidate"]) == (3, 2)
 
 
 def test_trace_refuses_held_out_partners():
