@@ -154,36 +154,35 @@ def safe_actions(outcomes: dict[int, np.ndarray], others: np.ndarray, rule: Safe
     the others' current deceleration (None: constant velocity); cars ahead are then checked for
     braking room instead of time to collision, except, with ``rule.strict_lane_change``, by a lane
     change, which must pass both; its fallbacks are then the keep-lane actions."""
-    min_ttc, brake_gap, strict_lane_change = rule.ttc, rule.brake_gap, rule.strict_lane_change
     now = np.asarray(others, np.float64).reshape(-1, 7)
     later = now.copy()
     later[:, 1:3] += later[:, 3:5] * DECISION_S
     merging = np.where(now[:, 2] > RAMP_Y, RIGHT_LANE_Y, now[:, 2])
     lanes = np.stack([now[:, 2], later[:, 2], merging])                             # (3, K)
-    if brake_gap > 0 and braking is None:
+    if rule.brake_gap > 0 and braking is None:
         raise ValueError("brake_gap > 0 needs the braking paths of the actions (braking_paths)")
     score, passed = {}, []
     for a, path in outcomes.items():
         path = np.asarray(path, np.float64)
         out = path[-1] if path.ndim == 2 else path
         same_lane = (np.abs(out[2] - lanes) < LANE_HALF_WIDTH).any(axis=0)
-        if brake_gap > 0 and not (strict_lane_change and a in LANE_CHANGES):
+        if rule.brake_gap > 0 and not (rule.strict_lane_change and a in LANE_CHANGES):
             same_lane &= later[:, 1] < out[1]              # the cars ahead get the braking rule
         t, gap = time_to_collision(out, later, same_lane)
-        ok = t >= min_ttc
+        ok = t >= rule.ttc
         swept = swept_overlap(path, now)
         if swept <= 0:
             t, gap, ok = 0.0, min(gap, swept), False
-        if brake_gap > 0:
+        if rule.brake_gap > 0:
             room = braking_gap(np.asarray(braking[a], np.float64), now, lanes, decel)
-            if room < brake_gap:
+            if room < rule.brake_gap:
                 t, gap, ok = 0.0, min(gap, room), False
         score[a] = (t, gap)
         if ok:
             passed.append(a)
     if passed:
         return sorted(passed)
-    if strict_lane_change:                                 # brake in the lane rather than swerve
+    if rule.strict_lane_change:                            # brake in the lane rather than swerve
         score = {a: t for a, t in score.items() if a not in LANE_CHANGES} or score
     top = max(score.values())
     return sorted(a for a, t in score.items() if t == top)
