@@ -68,7 +68,8 @@ def trace(layout: str, partner: str, frames: bool, seed: int, steps: int, agent:
     if partner in HELD_OUT:
         raise ValueError(f"{partner!r} is held out; trace with a training partner")
     if agent is None:
-        budget = {k: v for k, v in (("num_candidates", num_candidates), ("sims_per_candidate", sims)) if v}
+        budget = {k: v for k, v in (("num_candidates", num_candidates), ("sims_per_candidate", sims))
+                  if v is not None}            # PlannerConfig refuses a bad one (0)
         agent = DizcoPolicy.from_pretrained(layout, synchronous=True, seed=seed, score_grounded=not frames,
                                             **budget)
     recorder = RecordingReward(agent.reward)

@@ -325,6 +325,9 @@ class PlannerConfig:
     seed: int = 0
 
     def __post_init__(self):
+        if self.num_candidates < 1 or self.sims_per_candidate < 1:
+            raise ValueError(f"num_candidates (I) and sims_per_candidate (J) must be >= 1, got "
+                             f"I={self.num_candidates}, J={self.sims_per_candidate}")
         if not 0.0 < self.discount <= 1.0:
             raise ValueError(f"discount must be in (0, 1], got {self.discount}")
         if self.value_steps is not None and (self.value_steps < 1 or not self.score_grounded

@@ -36,3 +36,9 @@ def test_trace_refuses_held_out_partners():
         search_trace.trace("counter_circuit", "human_proxy", frames=False, seed=0, steps=8, agent=_tiny())
     with pytest.raises(SystemExit, match="held out"):
         search_trace.main(["--partner", "scripted_human_like", "--steps", "4"])
+
+
+@pytest.mark.parametrize("budget", [dict(num_candidates=0), dict(sims_per_candidate=0)])
+def test_a_search_budget_below_one_is_refused(budget):
+    with pytest.raises(ValueError, match=r"num_candidates \(I\) and sims_per_candidate \(J\) must be >= 1"):
+        PlannerConfig(**budget)
