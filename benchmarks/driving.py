@@ -13,7 +13,9 @@ access ramp (merge-v0's scene plus N - 2 highway cars). Methods:
   time-to-collision of T seconds where one does (our addition; off by default), and with
   ``--safety-brake-gap G`` as well the cars ahead are checked for braking room instead
   (``dizco_agent.driving.safety``; not better, see docs/driving_results.md), a lane change too
-  for the time to collision with ``--safety-strict-lane-change``;
+  for the time to collision with ``--safety-strict-lane-change``; ``--max-distance M`` and
+  ``--guidance W`` set which cars the sum runs over and each one's weight (measured: no change,
+  docs/driving_results.md);
 - ``dizco_product`` (opt-in, not in the default methods): the same model composed over every
   other vehicle as a product of per-vehicle action distributions (eq. 4; planner mode "product",
   which lets one vehicle veto an action);
@@ -46,6 +48,7 @@ import numpy as np
 
 from baselines.config_cli import module_command
 from dizco_agent.driving.dataset import ExpertDataConfig
+from dizco_agent.driving.planner import DrivingPlannerConfig
 from dizco_envs import highway_merge_v0
 from dizco_envs.atomic_file import atomic_write_json
 from dizco_envs.highway.scenario import IDLE, TARGET_SPEEDS
@@ -81,13 +84,14 @@ def make_driver(method: str, args: argparse.Namespace):
         from dizco_agent.driving.ppo import PPODriver
         return PPODriver(args.ppo)
     from dizco_agent.config import SamplerConfig
-    from dizco_agent.driving.planner import DrivingPlannerConfig, WorldModelPlanner
+    from dizco_agent.driving.planner import WorldModelPlanner
     from dizco_agent.driving.train import load_world_model
     model, _ = load_world_model(args.world_model)
     cfg = DrivingPlannerConfig(mode=method.split("_", 1)[1], samples=_samples(method, args), safety_ttc=args.safety_ttc,
                                safety_brake_gap=args.safety_brake_gap, safety_lead_decel=args.safety_lead_decel,
                                safety_strict_lane_change=args.safety_strict_lane_change,
-                               product_prior=args.product_prior,
+                               product_prior=args.product_prior, guidance=args.guidance,
+                               max_distance=args.max_distance,
                                sampler=SamplerConfig(steps=args.sampler_steps), seed=args.seed)
     return WorldModelPlanner(model, cfg)
 
@@ -121,6 +125,10 @@ def driver_setup(method: str, args: argparse.Namespace) -> dict[str, Any]:
             out.update(safety_brake_gap=args.safety_brake_gap, safety_lead_decel=args.safety_lead_decel)
         if args.safety_strict_lane_change:                    # likewise
             out["safety_strict_lane_change"] = True
+        if args.guidance != DrivingPlannerConfig.guidance:     # likewise
+            out["guidance"] = args.guidance
+        if args.max_distance != DrivingPlannerConfig.max_distance:   # likewise
+            out["max_distance"] = args.max_distance
         return out
     setup = {**common, **per_method.get(method, world_model)()}
     if method == "dizco_product":
@@ -213,6 +221,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--safety-strict-lane-change", action="store_true",
                    help="with --safety-brake-gap: a lane change keeps the time-to-collision margin to the cars "
                         "ahead too, and when no action is safe the fallback keeps the lane")
+    p.add_argument("--guidance", type=float, default=DrivingPlannerConfig.guidance, metavar="W",
+                   help="world-model planners: guidance weight w of each vehicle condition (eq. 5: 1)")
+    p.add_argument("--max-distance", type=float, default=DrivingPlannerConfig.max_distance, metavar="M",
+                   help="world-model planners: vehicles farther than M metres are not conditioned on "
+                        "(default: highway-env's perception distance)")
     p.add_argument("--product-samples", type=int, default=16,
                    help="dizco_product: trajectories per vehicle condition (their votes estimate p(a | c_k))")
     p.add_argument("--product-prior", type=float, default=1.0,

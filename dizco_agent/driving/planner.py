@@ -83,6 +83,10 @@ class DrivingPlannerConfig:
             raise ValueError(f"unknown planner mode {self.mode!r}; use one of {', '.join(MODES)}")
         if self.samples < 1:
             raise ValueError(f"samples must be >= 1, got {self.samples}")
+        if self.max_distance <= 0:
+            raise ValueError(f"max_distance must be > 0 metres, got {self.max_distance}")
+        if self.guidance < 0:
+            raise ValueError(f"guidance must be >= 0 (0: the unconditional prediction), got {self.guidance}")
         self.safety_rule   # built once here: the rule refuses bad values (safety.SafetyRule)
         if self.product_alpha <= 0:
             raise ValueError(f"product_alpha must be > 0 (a zero count would make log p = -inf), "

@@ -73,6 +73,15 @@ def test_all_methods_json_png_and_resume(tmp_path, models, monkeypatch):
     assert {r["setup"].get("safety_strict_lane_change") for r in strict} == {True}
     assert all("--safety-strict-lane-change" in r["command"] and r["command"].startswith("python -m benchmarks.driving")
                for r in strict)
+    # So are the composition's guidance weight and distance cutoff; at their defaults neither is
+    # recorded, so rows made before the knobs keep matching.
+    assert all("guidance" not in r["setup"] and "max_distance" not in r["setup"] for r in strict)
+    played.clear()
+    assert driving.main(args + ["--lane-change-cost", "0.5", "--methods", "dizco_composed", "--guidance", "0.5",
+                                "--max-distance", "40"]) == 0
+    assert sorted(set(played)) == [("dizco_composed", 2), ("dizco_composed", 3)]
+    tuned = [r for r in json.loads(out.read_text())["rows"] if r["method"] == "dizco_composed"]
+    assert {(r["setup"]["guidance"], r["setup"]["max_distance"]) for r in tuned} == {(0.5, 40.0)}
 
 
 def test_idm_row_is_highway_env_driving():
@@ -86,7 +95,11 @@ def test_idm_row_is_highway_env_driving():
                                            (["--methods", "dizco_composed", "--safety-brake-gap", "5"],
                                             "brake_gap needs ttc > 0"),
                                            (["--methods", "dizco_composed", "--safety-ttc", "4",
-                                             "--safety-strict-lane-change"], "strict_lane_change needs brake_gap")])
+                                             "--safety-strict-lane-change"], "strict_lane_change needs brake_gap"),
+                                           (["--methods", "dizco_composed", "--max-distance", "0"],
+                                            "max_distance must be > 0"),
+                                           (["--methods", "dizco_nearest", "--guidance", "-1"],
+                                            "guidance must be >= 0")])
 def test_bad_arguments(argv, message, capsys):
     assert driving.main(argv + ["--no-progress"]) == 2
     assert message in capsys.readouterr().err
