@@ -268,6 +268,8 @@ def add_planner(parser: argparse.ArgumentParser, partner_mode: bool = True) -> N
         parser.add_argument("--partner-mode", default=d.partner_mode, choices=("unconditional", "infer"))
     parser.add_argument("--common-noise", action="store_true", default=d.common_noise,
                         help="simulation j of every candidate starts from the same world-model noise")
+    parser.add_argument("--shifted-noise", action="store_true", default=d.shifted_noise,
+                        help="candidate 0 starts from the last played plan's proposer noise, shifted")
     parser.add_argument("--candidate-rtg-scales", type=float, nargs="+", default=list(d.candidate_rtg_scales),
                         metavar="S", help="candidate k asks for reward-to-go x S_k (one scale per candidate)")
     parser.add_argument("--partner-temperature", type=float, default=d.partner_temperature,
@@ -286,7 +288,7 @@ def planner_from(args: argparse.Namespace, models: Models, **overrides: Any) -> 
                   world_guidance=args.world_guidance, world_conditioning=args.world_conditioning,
                   partner_mode=getattr(args, "partner_mode", d.partner_mode),
                   partner_temperature=args.partner_temperature, common_noise=args.common_noise,
-                  candidate_rtg_scales=tuple(args.candidate_rtg_scales))
+                  shifted_noise=args.shifted_noise, candidate_rtg_scales=tuple(args.candidate_rtg_scales))
     return replace(cfg, **overrides)
 
 

@@ -321,6 +321,12 @@ class PlannerConfig:
     # bc_train, n = 16 (--candidate-rtg-scales 1 1.25 0.75 1.5 0.5, i.e. 80 / 100 / 60 / 120 / 40):
     # counter circuit 90.0 vs 93.8 (paired -3.8 +- 7.6), so empty (multi-strategy was not run).
     candidate_rtg_scales: tuple[float, ...] = ()
+    # Candidate 0 starts from the starting noise of the plan played last, shifted by the steps
+    # played since (fresh noise for the steps past its end); the other candidates as without it.
+    # Re-planning every step from fresh noise, the proposer can switch between the expert's
+    # random choices from one step to the next (wait, go round); from the shifted noise the
+    # sampler tends to keep the plan it was playing unless the new state argues against it.
+    shifted_noise: bool = False
     device: str = "auto"               # "auto" picks CUDA when present
     seed: int = 0
 
@@ -350,6 +356,8 @@ class PlannerConfig:
         _coerce_enum(self, "world_conditioning", WorldConditioning)
         if self.frame_tiebreak and self.vote_tiebreak:
             raise ValueError("frame_tiebreak and vote_tiebreak are two rules for the same ties; pick one")
+        if self.shifted_noise and self.warm_start:
+            raise ValueError("shifted_noise and warm_start both carry the last plan into the next search; pick one")
         _coerce_enum(self, "aggregate", Aggregate)
 
     def reward_to_go_at(self, t: int, episode_steps: int) -> float:

@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 from baselines.policy import PolicyBase
-from dizco_envs.overcooked.constants import Action
+from dizco_envs.overcooked.constants import NUM_ACTIONS, Action
 from dizco_envs.overcooked.decode import decode_lossless_checked
 from dizco_envs.overcooked.engine import step as engine_step
 from dizco_envs.overcooked.layouts import load_layout
@@ -68,9 +68,21 @@ class LearnedProposer:
 
     def __init__(self, model, cfg: PlannerConfig):
         self.model, self.cfg = model, cfg
+        self.last_noise: torch.Tensor | None = None     # (n, H, 6) starting noise of the last call
 
-    def propose(self, history: np.ndarray, reward_to_go: float, n: int, seed: int) -> np.ndarray:
+    def propose(self, history: np.ndarray, reward_to_go: float, n: int, seed: int,
+                noise_head: torch.Tensor | None = None) -> np.ndarray:
+        """(n, H) candidate plans; ``noise_head`` (k, 6), k <= H: the first k steps of candidate 0's
+        starting noise (the rest of it, and the other candidates', drawn as without it)."""
         g = torch.Generator(device=self.model.device).manual_seed(seed)
+        # The same draw the sampler would make itself, so without a head the plans are unchanged.
+        noise = torch.randn((n, self.model.cfg.horizon, NUM_ACTIONS), generator=g, device=self.model.device)
+        if noise_head is not None:
+            if noise_head.dim() != 2 or noise_head.shape[0] > noise.shape[1] or noise_head.shape[1] != NUM_ACTIONS:
+                raise ValueError(f"noise_head of shape {tuple(noise_head.shape)}, expected (k <= "
+                                 f"{noise.shape[1]}, {NUM_ACTIONS})")
+            noise[0, : noise_head.shape[0]] = noise_head.to(noise.device)
+        self.last_noise = noise
         hist, rtg, per_row = history[None].astype(np.float32), [reward_to_go], n
         scales = self.cfg.candidate_rtg_scales[:n]
         if scales:
@@ -81,7 +93,7 @@ class LearnedProposer:
                 raise ValueError(f"candidate_rtg_scales has {len(scales)} entries for {n} candidates")
             hist, rtg, per_row = np.repeat(hist, n, axis=0), [reward_to_go * s for s in scales], 1
         plans = self.model.sample(hist, rtg=rtg, n_samples=per_row, sampler_cfg=self.cfg.sampler,
-                                  guidance=self.cfg.proposer_guidance, generator=g)
+                                  guidance=self.cfg.proposer_guidance, generator=g, noise=noise)
         return plans.cpu().numpy()[:, : self.cfg.horizon]
 
 
@@ -212,6 +224,7 @@ class DizcoPolicy(PolicyBase):
         self._last_action: int | None = None
         self._partner_action = int(Action.STAY)   # the partner's last action (lookahead's guess)
         self._chosen: tuple[int, np.ndarray] | None = None   # (start tick, plan) of the last search
+        self._chosen_noise: tuple[int, torch.Tensor] | None = None   # (start tick, its starting noise)
         if self._background is not None:
             self._background.reset()
         elif self.partner_inference is not None:
@@ -293,10 +306,22 @@ class DizcoPolicy(PolicyBase):
                         aggregate=cfg.aggregate, warm=self._warm_plan(t) if cfg.warm_start else None,
                         score_grounded=cfg.score_grounded, grounded_steps=cfg.grounded_steps,
                         frame_tiebreak=cfg.frame_tiebreak, discount=cfg.discount, value=self.value,
-                        value_steps=cfg.value_steps, vote_tiebreak=cfg.vote_tiebreak)
+                        value_steps=cfg.value_steps, vote_tiebreak=cfg.vote_tiebreak,
+                        noise_head=self._noise_head(t) if cfg.shifted_noise else None)
         self.last_search = result
         self._chosen = (t, result.plan)
+        if cfg.shifted_noise:
+            self._chosen_noise = (t, self.proposer.last_noise[result.best[0]].clone())
         return result.actions
+
+    def _noise_head(self, t: int) -> torch.Tensor | None:
+        """The starting noise of the last chosen plan from tick ``t`` on (``shifted_noise``), indexed
+        by ticks like ``_warm_plan``; None before the first plan or once it is used up."""
+        if self._chosen_noise is None:
+            return None
+        start, noise = self._chosen_noise
+        shift = t - start
+        return noise[shift:] if 0 < shift < len(noise) else None
 
     def _warm_plan(self, t: int) -> np.ndarray | None:
         """The last chosen plan from tick ``t`` on, STAY-padded to H; None before the first plan or

@@ -127,9 +127,11 @@ class ActionProposer(nn.Module):
 
     @torch.no_grad()
     def sample_continuous(self, history, rtg=None, n_samples: int = 1, sampler_cfg: SamplerConfig = SamplerConfig(),
-                          guidance: float | None = None, generator: torch.Generator | None = None) -> Tensor:
+                          guidance: float | None = None, generator: torch.Generator | None = None,
+                          noise: Tensor | None = None) -> Tensor:
         """(B * n, H, 6) continuous plans. ``guidance`` None: conditional on what is given (one
-        forward per step); a weight w: eq. 2 on the reward-to-go, D_u + w (D_rtg - D_u)."""
+        forward per step); a weight w: eq. 2 on the reward-to-go, D_u + w (D_rtg - D_u).
+        ``noise`` (B * n, H, 6): the sampler's starting noise instead of a draw from ``generator``."""
         hist = self.embed_history(history)
         b = hist.shape[0]
         hist = hist.repeat_interleave(n_samples, dim=0)
@@ -143,13 +145,14 @@ class ActionProposer(nn.Module):
             conds, weights = [Condition({"hist": hist, "rtg": self.embed_rtg(None, total)}), cond], [float(guidance)]
         shape = (total, self.cfg.horizon, NUM_ACTIONS)
         return sample(lambda x, s: guided(self.denoise, x, s, conds, weights), shape, sampler_cfg, generator,
-                      self.device)
+                      self.device, noise=noise)
 
     @torch.no_grad()
     def sample(self, history, rtg=None, n_samples: int = 1, sampler_cfg: SamplerConfig = SamplerConfig(),
-               guidance: float | None = None, generator: torch.Generator | None = None) -> Tensor:
+               guidance: float | None = None, generator: torch.Generator | None = None,
+               noise: Tensor | None = None) -> Tensor:
         """(B * n, H) int64 action ids (argmax of the denoised one-hot plans)."""
-        return self.sample_continuous(history, rtg, n_samples, sampler_cfg, guidance, generator).argmax(-1)
+        return self.sample_continuous(history, rtg, n_samples, sampler_cfg, guidance, generator, noise).argmax(-1)
 
     @torch.no_grad()
     def load_shorter_history(self, source: "ActionProposer") -> None:

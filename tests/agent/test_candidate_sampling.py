@@ -1,5 +1,6 @@
-"""How the search's candidates and simulations are sampled: per-candidate reward-to-go targets and
-common random numbers across candidates (PlannerConfig.candidate_rtg_scales, common_noise)."""
+"""How the search's candidates and simulations are sampled: per-candidate reward-to-go targets,
+common random numbers across candidates and the last plan's noise carried over
+(PlannerConfig.candidate_rtg_scales, common_noise, shifted_noise)."""
 from __future__ import annotations
 
 import numpy as np
@@ -10,7 +11,8 @@ from dizco_agent.config import PlannerConfig, ProposerConfig, WorldModelConfig
 from dizco_agent.models.proposer import ActionProposer
 from dizco_agent.models.world_model import WorldModel
 from dizco_agent.planning.search import PartnerCondition
-from dizco_agent.policy import LearnedImaginer, LearnedProposer
+from dizco_agent.policy import DizcoPolicy, LearnedImaginer, LearnedProposer
+from dizco_agent.runtime_config import RuntimeConfig
 from dizco_envs import overcooked_v0
 
 
@@ -99,3 +101,55 @@ def test_common_noise_gives_every_candidate_the_same_simulation_draws():
     assert torch.equal(a, b)
     with pytest.raises(ValueError, match="starting noise of shape"):
         inner(np.repeat(state[None], 2, 0), plans[:2], np.array([0, 1]), noise=x[:1])
+
+
+def test_propose_draws_the_samplers_own_noise_and_takes_a_head_for_candidate_zero():
+    model, history = _proposer(), _history()
+    history = history[-(model.cfg.history + 1):]
+    cfg = PlannerConfig(num_candidates=3)
+    g = torch.Generator().manual_seed(4)
+    own = model.sample(history[None], rtg=[80.0], n_samples=3, sampler_cfg=cfg.sampler,
+                       guidance=cfg.proposer_guidance, generator=g).numpy()
+    proposer = LearnedProposer(model, cfg)
+    plain = proposer.propose(history, 80.0, 3, seed=4)
+    np.testing.assert_array_equal(plain, own[:, : cfg.horizon])    # drawn up front, the same draw
+    drawn = proposer.last_noise.clone()
+    head = torch.randn(model.cfg.horizon - 1, 6)
+    headed = proposer.propose(history, 80.0, 3, seed=4, noise_head=head)
+    assert torch.equal(proposer.last_noise[0, :-1], head) and torch.equal(proposer.last_noise[0, -1], drawn[0, -1])
+    assert torch.equal(proposer.last_noise[1:], drawn[1:])
+    np.testing.assert_array_equal(headed[1:], plain[1:])            # the other candidates are unchanged
+    with pytest.raises(ValueError, match="noise_head of shape"):
+        proposer.propose(history, 80.0, 3, seed=4, noise_head=torch.randn(model.cfg.horizon + 1, 6))
+
+
+def test_shifted_noise_carries_the_played_plans_noise_into_the_next_search():
+    torch.manual_seed(0)
+    world = WorldModel(WorldModelConfig(layout="counter_circuit", num_partners=4, hidden_channels=16, blocks=2,
+                                        cond_dim=32)).eval()
+    proposer = ActionProposer(ProposerConfig(layout="counter_circuit", base_channels=16, channel_mults=(1, 2))).eval()
+    cfg = PlannerConfig(num_candidates=3, sims_per_candidate=1, plan_steps=2, partner_mode="unconditional",
+                        shifted_noise=True)
+    agent = DizcoPolicy("counter_circuit", world, proposer, cfg, RuntimeConfig(synchronous=True))
+    heads, chosen = [], []
+    inner = agent.proposer.propose
+
+    def recording(*args, noise_head=None, **kw):
+        heads.append(noise_head)
+        return inner(*args, noise_head=noise_head, **kw)
+    agent.proposer.propose = recording
+    env = overcooked_v0.parallel_env(horizon=6)
+    obs, _ = env.reset(seed=0)
+    agent.reset()
+    for _ in range(6):
+        a = agent.act(obs["player_0"])
+        if len(chosen) < len(heads):      # a search ran on this step: keep its chosen noise
+            chosen.append(agent.proposer.last_noise[agent.last_search.best[0]].clone())
+        obs, *_ = env.step({"player_0": a, "player_1": 4})
+    assert len(heads) == 3 and heads[0] is None                      # 6 steps, 2 played per plan
+    for k in (1, 2):   # plan k starts 2 ticks after plan k - 1: its noise shifted by 2
+        assert torch.equal(heads[k], chosen[k - 1][2:])
+    agent.reset()
+    assert agent._noise_head(0) is None                              # a new episode starts afresh
+    with pytest.raises(ValueError, match="shifted_noise and warm_start"):
+        PlannerConfig(shifted_noise=True, warm_start=True)
