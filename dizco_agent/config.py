@@ -325,7 +325,10 @@ class PlannerConfig:
     # played since (fresh noise for the steps past its end); the other candidates as without it.
     # Re-planning every step from fresh noise, the proposer can switch between the expert's
     # random choices from one step to the next (wait, go round); from the shifted noise the
-    # sampler tends to keep the plan it was playing unless the new state argues against it.
+    # sampler tends to keep the plan it was playing unless the new state argues against it. With
+    # bc_train (search-rule ablation --shifted-noise), the default's seeds, n = 16: counter circuit
+    # 102.5 vs 93.8 (paired +8.8 +- 6.0), multi-strategy 88.8 vs 91.2 (-2.5 +- 7.5); on seeds 1000..
+    # -16.2 +- 9.5 and +5.0 +- 6.2; over both -1.2 +- 3.8 (n = 64). Off by the rules fixed before.
     shifted_noise: bool = False
     device: str = "auto"               # "auto" picks CUDA when present
     seed: int = 0
