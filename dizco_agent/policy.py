@@ -71,13 +71,14 @@ class LearnedProposer:
         self.last_noise: torch.Tensor | None = None     # (n, H, 6) starting noise of the last call
 
     def propose(self, history: np.ndarray, reward_to_go: float, n: int, seed: int,
-                noise_head: torch.Tensor | None = None) -> np.ndarray:
+                noise_head: torch.Tensor | np.ndarray | None = None) -> np.ndarray:
         """(n, H) candidate plans; ``noise_head`` (k, 6), k <= H: the first k steps of candidate 0's
         starting noise (the rest of it, and the other candidates', drawn as without it)."""
         g = torch.Generator(device=self.model.device).manual_seed(seed)
         # The same draw the sampler would make itself, so without a head the plans are unchanged.
         noise = torch.randn((n, self.model.cfg.horizon, NUM_ACTIONS), generator=g, device=self.model.device)
         if noise_head is not None:
+            noise_head = torch.as_tensor(noise_head, dtype=noise.dtype)
             if noise_head.dim() != 2 or noise_head.shape[0] > noise.shape[1] or noise_head.shape[1] != NUM_ACTIONS:
                 raise ValueError(f"noise_head of shape {tuple(noise_head.shape)}, expected (k <= "
                                  f"{noise.shape[1]}, {NUM_ACTIONS})")

@@ -39,7 +39,7 @@ Shapes: history (N+1, W, H, 26); plans (I, H); futures (I, J, H, 20, W, H); retu
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -123,7 +123,7 @@ def search(state: EngineState, ego_seat: int, history: np.ndarray, proposer: Pro
            score_grounded: bool = False, grounded_steps: int | None = None,
            frame_tiebreak: bool = False, discount: float = 1.0, value: Value | None = None,
            value_steps: int | None = None, vote_tiebreak: bool = False,
-           noise_head: np.ndarray | None = None) -> SearchResult:
+           noise_head: Any = None) -> SearchResult:
     """Algorithm 1 from the real ``state`` (one kitchen) with the ego in seat ``ego_seat``;
     ``warm`` (H,): an extra candidate placed first (see the module docstring); ``score_grounded``:
     score each trajectory on its real successors (``InverseDynamics.ground_batch``), not on the
@@ -133,8 +133,9 @@ def search(state: EngineState, ego_seat: int, history: np.ndarray, proposer: Pro
     ``vote_tiebreak``: rank tied trajectories by how many candidates share their first action;
     ``discount``: step k's reward counts ``discount ** k`` (1: Algorithm 1's plain sum);
     ``value`` with ``value_steps = k`` (with ``score_grounded``): ground k steps and add
-    ``discount ** k * value(k-th real successor)`` instead of scoring the rest; ``noise_head``:
-    the start of candidate 0's sampler noise, handed to the proposer (``PlannerConfig.shifted_noise``)."""
+    ``discount ** k * value(k-th real successor)`` instead of scoring the rest; ``noise_head``
+    (k, 6) array or tensor: the start of candidate 0's sampler noise, handed to the proposer
+    (``PlannerConfig.shifted_noise``)."""
     if frame_tiebreak and vote_tiebreak:   # before any sampling: the search would be wasted
         raise ValueError("frame_tiebreak and vote_tiebreak are two rules for the same ties; pick one")
     extra = {} if noise_head is None else {"noise_head": noise_head}   # stub proposers need not take it

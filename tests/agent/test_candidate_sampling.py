@@ -119,6 +119,7 @@ def test_propose_draws_the_samplers_own_noise_and_takes_a_head_for_candidate_zer
     assert torch.equal(proposer.last_noise[0, :-1], head) and torch.equal(proposer.last_noise[0, -1], drawn[0, -1])
     assert torch.equal(proposer.last_noise[1:], drawn[1:])
     np.testing.assert_array_equal(headed[1:], plain[1:])            # the other candidates are unchanged
+    np.testing.assert_array_equal(proposer.propose(history, 80.0, 3, seed=4, noise_head=head.numpy()), headed)
     with pytest.raises(ValueError, match="noise_head of shape"):
         proposer.propose(history, 80.0, 3, seed=4, noise_head=torch.randn(model.cfg.horizon + 1, 6))
 
