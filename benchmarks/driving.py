@@ -48,7 +48,6 @@ import numpy as np
 
 from baselines.config_cli import module_command
 from dizco_agent.driving.dataset import ExpertDataConfig
-from dizco_agent.driving.planner import DrivingPlannerConfig
 from dizco_envs import highway_merge_v0
 from dizco_envs.atomic_file import atomic_write_json
 from dizco_envs.highway.scenario import IDLE, TARGET_SPEEDS
@@ -84,16 +83,21 @@ def make_driver(method: str, args: argparse.Namespace):
         from dizco_agent.driving.ppo import PPODriver
         return PPODriver(args.ppo)
     from dizco_agent.config import SamplerConfig
-    from dizco_agent.driving.planner import WorldModelPlanner
+    from dizco_agent.driving.planner import DrivingPlannerConfig, WorldModelPlanner
     from dizco_agent.driving.train import load_world_model
     model, _ = load_world_model(args.world_model)
     cfg = DrivingPlannerConfig(mode=method.split("_", 1)[1], samples=_samples(method, args), safety_ttc=args.safety_ttc,
                                safety_brake_gap=args.safety_brake_gap, safety_lead_decel=args.safety_lead_decel,
                                safety_strict_lane_change=args.safety_strict_lane_change,
-                               product_prior=args.product_prior, guidance=args.guidance,
-                               max_distance=args.max_distance,
+                               product_prior=args.product_prior, **_composition(args),
                                sampler=SamplerConfig(steps=args.sampler_steps), seed=args.seed)
     return WorldModelPlanner(model, cfg)
+
+
+def _composition(args: argparse.Namespace) -> dict[str, float]:
+    """The composition knobs given on the command line (None: the planner config's default; the
+    planner module, and torch with it, is imported only for the world-model methods)."""
+    return {k: v for k, v in (("guidance", args.guidance), ("max_distance", args.max_distance)) if v is not None}
 
 
 def _samples(method: str, args: argparse.Namespace) -> int:
@@ -125,10 +129,9 @@ def driver_setup(method: str, args: argparse.Namespace) -> dict[str, Any]:
             out.update(safety_brake_gap=args.safety_brake_gap, safety_lead_decel=args.safety_lead_decel)
         if args.safety_strict_lane_change:                    # likewise
             out["safety_strict_lane_change"] = True
-        if args.guidance != DrivingPlannerConfig.guidance:     # likewise
-            out["guidance"] = args.guidance
-        if args.max_distance != DrivingPlannerConfig.max_distance:   # likewise
-            out["max_distance"] = args.max_distance
+        from dizco_agent.driving.planner import DrivingPlannerConfig
+        out.update({k: v for k, v in _composition(args).items()       # likewise
+                    if v != getattr(DrivingPlannerConfig, k)})
         return out
     setup = {**common, **per_method.get(method, world_model)()}
     if method == "dizco_product":
@@ -221,9 +224,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--safety-strict-lane-change", action="store_true",
                    help="with --safety-brake-gap: a lane change keeps the time-to-collision margin to the cars "
                         "ahead too, and when no action is safe the fallback keeps the lane")
-    p.add_argument("--guidance", type=float, default=DrivingPlannerConfig.guidance, metavar="W",
-                   help="world-model planners: guidance weight w of each vehicle condition (eq. 5: 1)")
-    p.add_argument("--max-distance", type=float, default=DrivingPlannerConfig.max_distance, metavar="M",
+    p.add_argument("--guidance", type=float, default=None, metavar="W",
+                   help="world-model planners: guidance weight w of each vehicle condition (default, eq. 5: 1)")
+    p.add_argument("--max-distance", type=float, default=None, metavar="M",
                    help="world-model planners: vehicles farther than M metres are not conditioned on "
                         "(default: highway-env's perception distance)")
     p.add_argument("--product-samples", type=int, default=16,
