@@ -63,6 +63,13 @@ class LearnedValue:
             return self.model(full_planes(self.layout, frames)).float().cpu().numpy()
 
 
+def _remaining(seq, start: int, t: int):
+    """``seq``, whose row k belongs to tick ``start + k``, from tick ``t`` on; None when none of it
+    has elapsed yet or all of it has."""
+    shift = t - start
+    return seq[shift:] if 0 < shift < len(seq) else None
+
+
 class LearnedProposer:
     """The action proposer A as a search ``Proposer``."""
 
@@ -78,11 +85,11 @@ class LearnedProposer:
         # The same draw the sampler would make itself, so without a head the plans are unchanged.
         noise = torch.randn((n, self.model.cfg.horizon, NUM_ACTIONS), generator=g, device=self.model.device)
         if noise_head is not None:
-            noise_head = torch.as_tensor(noise_head, dtype=noise.dtype)
+            noise_head = torch.as_tensor(noise_head, dtype=noise.dtype, device=noise.device)
             if noise_head.dim() != 2 or noise_head.shape[0] > noise.shape[1] or noise_head.shape[1] != NUM_ACTIONS:
                 raise ValueError(f"noise_head of shape {tuple(noise_head.shape)}, expected (k <= "
                                  f"{noise.shape[1]}, {NUM_ACTIONS})")
-            noise[0, : noise_head.shape[0]] = noise_head.to(noise.device)
+            noise[0, : noise_head.shape[0]] = noise_head
         self.last_noise = noise
         hist, rtg, per_row = history[None].astype(np.float32), [reward_to_go], n
         scales = self.cfg.candidate_rtg_scales[:n]
@@ -224,8 +231,8 @@ class DizcoPolicy(PolicyBase):
         self._transitions: deque = deque()    # (s, s') not yet scored by partner inference
         self._last_action: int | None = None
         self._partner_action = int(Action.STAY)   # the partner's last action (lookahead's guess)
-        self._chosen: tuple[int, np.ndarray] | None = None   # (start tick, plan) of the last search
-        self._chosen_noise: tuple[int, torch.Tensor] | None = None   # (start tick, its starting noise)
+        # (start tick, plan, its proposer noise or None without shifted_noise) of the last search
+        self._chosen: tuple[int, np.ndarray, torch.Tensor | None] | None = None
         if self._background is not None:
             self._background.reset()
         elif self.partner_inference is not None:
@@ -310,19 +317,17 @@ class DizcoPolicy(PolicyBase):
                         value_steps=cfg.value_steps, vote_tiebreak=cfg.vote_tiebreak,
                         noise_head=self._noise_head(t) if cfg.shifted_noise else None)
         self.last_search = result
-        self._chosen = (t, result.plan)
-        if cfg.shifted_noise:
-            self._chosen_noise = (t, self.proposer.last_noise[result.best[0]].clone())
+        noise = self.proposer.last_noise[result.best[0]].clone() if cfg.shifted_noise else None
+        self._chosen = (t, result.plan, noise)
         return result.actions
 
     def _noise_head(self, t: int) -> torch.Tensor | None:
         """The starting noise of the last chosen plan from tick ``t`` on (``shifted_noise``), indexed
         by ticks like ``_warm_plan``; None before the first plan or once it is used up."""
-        if self._chosen_noise is None:
+        if self._chosen is None or self._chosen[2] is None:
             return None
-        start, noise = self._chosen_noise
-        shift = t - start
-        return noise[shift:] if 0 < shift < len(noise) else None
+        start, _, noise = self._chosen
+        return _remaining(noise, start, t)
 
     def _warm_plan(self, t: int) -> np.ndarray | None:
         """The last chosen plan from tick ``t`` on, STAY-padded to H; None before the first plan or
@@ -330,11 +335,11 @@ class DizcoPolicy(PolicyBase):
         start ``plan_steps`` apart, asynchronous ones wherever lookahead puts the ego."""
         if self._chosen is None:
             return None
-        start, plan = self._chosen
-        shift = t - start
-        if not 0 < shift < len(plan):
+        start, plan, _ = self._chosen
+        rest = _remaining(plan, start, t)
+        if rest is None:
             return None
-        return np.concatenate([plan[shift:], np.full(shift, int(Action.STAY), np.int64)])
+        return np.concatenate([rest, np.full(len(plan) - len(rest), int(Action.STAY), np.int64)])
 
     @property
     def plans_made(self) -> int:
