@@ -57,7 +57,8 @@ class RandomProposer:
     def __init__(self, horizon: int = 32):
         self.horizon = horizon
 
-    def propose(self, history: np.ndarray, reward_to_go: float, n: int, seed: int) -> np.ndarray:
+    def propose(self, history: np.ndarray, reward_to_go: float, n: int, seed: int,
+                noise_head=None) -> np.ndarray:          # no sampler noise: the head is ignored
         return np.random.default_rng(seed).integers(NUM_ACTIONS, size=(n, self.horizon))
 
 
@@ -69,7 +70,8 @@ class GoToOnionProposer:
         self.action, self.cost = approach_table(layout)
         self.onions = np.flatnonzero(layout.terrain == Terrain.ONION_DISPENSER)
 
-    def propose(self, history: np.ndarray, reward_to_go: float, n: int, seed: int) -> np.ndarray:
+    def propose(self, history: np.ndarray, reward_to_go: float, n: int, seed: int,
+                noise_head=None) -> np.ndarray:          # no sampler noise: the head is ignored
         rng = np.random.default_rng(seed)
         s0 = decode_lossless(self.layout, history[-1][None])
         plans = np.empty((n, self.horizon), np.int64)

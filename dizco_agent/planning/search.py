@@ -67,7 +67,10 @@ class PartnerCondition:
 
 
 class Proposer(Protocol):
-    def propose(self, history: np.ndarray, reward_to_go: float, n: int, seed: int) -> np.ndarray: ...
+    # noise_head (k, 6) or None: the start of candidate 0's sampler noise (PlannerConfig.shifted_noise);
+    # a proposer that samples no noise ignores it.
+    def propose(self, history: np.ndarray, reward_to_go: float, n: int, seed: int,
+                noise_head: Any = None) -> np.ndarray: ...
 
 
 class Value(Protocol):
@@ -138,8 +141,7 @@ def search(state: EngineState, ego_seat: int, history: np.ndarray, proposer: Pro
     (``PlannerConfig.shifted_noise``)."""
     if frame_tiebreak and vote_tiebreak:   # before any sampling: the search would be wasted
         raise ValueError("frame_tiebreak and vote_tiebreak are two rules for the same ties; pick one")
-    extra = {} if noise_head is None else {"noise_head": noise_head}   # stub proposers need not take it
-    plans = np.asarray(proposer.propose(history, reward_to_go, num_candidates, seed, **extra), np.int64)
+    plans = np.asarray(proposer.propose(history, reward_to_go, num_candidates, seed, noise_head=noise_head), np.int64)
     if plans.ndim != 2 or plans.shape[0] != num_candidates:
         raise ValueError(f"proposer returned plans of shape {plans.shape}, expected ({num_candidates}, H)")
     if warm is not None:

@@ -367,9 +367,9 @@ def test_a_scaled_reward_to_go_shrinks_with_the_time_left():
     inner = agent.proposer
 
     class Recording:
-        def propose(self, history, reward_to_go, n, seed):
+        def propose(self, history, reward_to_go, n, seed, noise_head=None):
             asked.append(reward_to_go)
-            return inner.propose(history, reward_to_go, n, seed)
+            return inner.propose(history, reward_to_go, n, seed, noise_head)
     agent.proposer = Recording()
     env = overcooked_v0.parallel_env(horizon=10)
     obs, _ = env.reset(seed=0)

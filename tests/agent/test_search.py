@@ -27,7 +27,7 @@ class FixedPlans:
     def __init__(self, plans):
         self.plans = np.asarray(plans)
 
-    def propose(self, history, reward_to_go, n, seed):
+    def propose(self, history, reward_to_go, n, seed, noise_head=None):
         return self.plans[:n]
 
 
