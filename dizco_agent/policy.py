@@ -197,6 +197,7 @@ class DizcoPolicy(PolicyBase):
         """The shipped world model and proposer for ``layout``; ``overrides`` set PlannerConfig /
         RuntimeConfig fields (e.g. ``num_candidates=10, sims_per_candidate=5, synchronous=True``)."""
         from .train import load_model
+        load_layout(layout)         # an unknown layout is named as such, before any model is looked for
         planner, runtime = planner_and_runtime(overrides, extra=("oracle_partner",))
         folder = (root or CHECKPOINTS) / layout
         device = str(pick_device(planner.device))
