@@ -26,6 +26,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
+import numpy as np
+
 from dizco_envs.atomic_file import atomic_write_json
 
 from .paired_difference import load_cells, pair, paired_stats
@@ -153,6 +155,16 @@ def measure_all(record: Sequence[Comparison] = RECORD, results: Path = RESULTS) 
              "layouts": {lay: measure(c, lay, results) for lay in LAYOUTS}} for c in record]
 
 
+def paired_spread(rows: Sequence[dict], min_episodes: int = 16) -> float | None:
+    """Median over the record of a paired difference's standard deviation per game (SE x sqrt(n)).
+
+    Why: it says what a comparison of n games can resolve (2 x spread / sqrt(n) at two standard
+    errors), so the size of a future run can be fixed from the record instead of guessed."""
+    sd = [s["difference_se"] * s["episodes"] ** 0.5 for r in rows for s in r["layouts"].values()
+          if s is not None and s["episodes"] >= min_episodes]
+    return float(np.median(sd)) if sd else None
+
+
 def markdown(rows: Sequence[dict]) -> str:
     """The README's table: candidate mean (paired difference +- SE, n) per layout."""
     def cell(s: dict | None) -> str:
@@ -163,6 +175,12 @@ def markdown(rows: Sequence[dict]) -> str:
     for r in rows:
         out.append(f"| {r['label']} | {Outcome[r['outcome'].upper()].value} | "
                    + " | ".join(cell(r["layouts"][lay]) for lay in LAYOUTS) + " |")
+    sd = paired_spread(rows)
+    if sd is not None:
+        out += ["", f"Over these comparisons a paired difference has a median standard deviation of {sd:.1f} points "
+                f"per game, so 16 games per layout resolve about ±{2 * sd / 16 ** 0.5:.0f} points at two standard "
+                f"errors, 32 games about ±{2 * sd / 32 ** 0.5:.0f}, and ±5 needs about "
+                f"{round((2 * sd / 5) ** 2)} games."]
     return "\n".join(out)
 
 
@@ -215,7 +233,7 @@ def main(argv: list[str] | None = None) -> int:
             cells = [f"{lay[:2]} {s['difference']:+6.1f} ± {s['difference_se']:4.1f} (n={s['episodes']:2d})"
                      if s else f"{lay[:2]} {'-':>20s}" for lay, s in r["layouts"].items()]
             print(f"{r['label'][:70]:70s} {r['outcome']:8s} " + "  ".join(cells))
-    atomic_write_json(a.json, {"partner": PARTNER, "rows": rows})
+    atomic_write_json(a.json, {"partner": PARTNER, "paired_sd_per_game": paired_spread(rows), "rows": rows})
     plot(rows, a.png)
     print(f"wrote {a.json.name} and {a.png.name}", file=sys.stderr)
     return 0

@@ -72,3 +72,17 @@ def test_cli_writes_json_and_png(tmp_path):
     doc = json.loads(out.read_text())
     assert [r["label"] for r in doc["rows"]] == [c.label for c in tc.RECORD]
     assert png.stat().st_size > 10_000
+
+
+def test_paired_spread_is_the_median_sd_per_game_of_the_comparisons_big_enough():
+    def row(se, n):
+        return {"layouts": {"counter_circuit": {"difference_se": se, "episodes": n}, "multi_strategy": None}}
+    rows = [row(5.0, 16), row(10.0, 16), row(2.0, 64), row(100.0, 8)]      # n = 8 is left out
+    assert tc.paired_spread(rows) == pytest.approx(20.0)                   # median of 20, 40, 16
+    assert tc.paired_spread([row(1.0, 8)]) is None
+    assert "median standard deviation of 20.0" in tc.markdown(
+        [{"label": "x", "outcome": "dropped", "layouts": {
+            "counter_circuit": {"candidate_mean": 1.0, "difference": 0.0, "difference_se": 5.0, "episodes": 16},
+            "multi_strategy": None}}] * 2 + [{"label": "y", "outcome": "dropped", "layouts": {
+            "counter_circuit": {"candidate_mean": 1.0, "difference": 0.0, "difference_se": 5.0, "episodes": 16},
+            "multi_strategy": None}}])
