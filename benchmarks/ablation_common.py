@@ -272,6 +272,8 @@ def add_planner(parser: argparse.ArgumentParser, partner_mode: bool = True) -> N
                         help="candidate 0 starts from the last played plan's proposer noise, shifted")
     parser.add_argument("--candidate-rtg-scales", type=float, nargs="+", default=list(d.candidate_rtg_scales),
                         metavar="S", help="candidate k asks for reward-to-go x S_k (one scale per candidate)")
+    parser.add_argument("--proposer-temperature", type=float, default=d.proposer_temperature,
+                        help="scale of the proposer's starting noise (< 1: plans nearer its modes)")
     parser.add_argument("--partner-temperature", type=float, default=d.partner_temperature,
                         help="partner inference's posterior temperature (> 1 hedges over several partners)")
 
@@ -288,7 +290,8 @@ def planner_from(args: argparse.Namespace, models: Models, **overrides: Any) -> 
                   world_guidance=args.world_guidance, world_conditioning=args.world_conditioning,
                   partner_mode=getattr(args, "partner_mode", d.partner_mode),
                   partner_temperature=args.partner_temperature, common_noise=args.common_noise,
-                  shifted_noise=args.shifted_noise, candidate_rtg_scales=tuple(args.candidate_rtg_scales))
+                  shifted_noise=args.shifted_noise, candidate_rtg_scales=tuple(args.candidate_rtg_scales),
+                  proposer_temperature=args.proposer_temperature)
     return replace(cfg, **overrides)
 
 

@@ -330,6 +330,10 @@ class PlannerConfig:
     # 102.5 vs 93.8 (paired +8.8 +- 6.0), multi-strategy 88.8 vs 91.2 (-2.5 +- 7.5); on seeds 1000..
     # -16.2 +- 9.5 and +5.0 +- 6.2; over both -1.2 +- 3.8 (n = 64). Off by the rules fixed before.
     shifted_noise: bool = False
+    # The proposer's starting noise is scaled by this: below 1 the sampler starts nearer the middle
+    # of its noise and ends nearer the modes of the expert's behaviour (low-temperature sampling),
+    # so fewer candidates take the expert's rarer random steps. 1 samples as the proposer was trained.
+    proposer_temperature: float = 1.0
     device: str = "auto"               # "auto" picks CUDA when present
     seed: int = 0
 
@@ -353,8 +357,9 @@ class PlannerConfig:
             raise ValueError(f"candidate_rtg_scales needs num_candidates ({self.num_candidates}) scales >= 0, "
                              f"got {self.candidate_rtg_scales}")
         object.__setattr__(self, "candidate_rtg_scales", tuple(float(x) for x in self.candidate_rtg_scales))
-        if not self.partner_temperature > 0:
-            raise ValueError(f"partner_temperature must be positive, got {self.partner_temperature}")
+        for name in ("partner_temperature", "proposer_temperature"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         _coerce_enum(self, "partner_mode", PartnerMode)
         _coerce_enum(self, "world_conditioning", WorldConditioning)
         if self.frame_tiebreak and self.vote_tiebreak:

@@ -84,7 +84,9 @@ class LearnedProposer:
         g = torch.Generator(device=self.model.device).manual_seed(seed)
         # The same draw the sampler would make itself, so without a head the plans are unchanged.
         noise = torch.randn((n, self.model.cfg.horizon, NUM_ACTIONS), generator=g, device=self.model.device)
-        if noise_head is not None:
+        if self.cfg.proposer_temperature != 1.0:
+            noise = noise * self.cfg.proposer_temperature
+        if noise_head is not None:      # a head from last_noise is already at temperature
             noise_head = torch.as_tensor(noise_head, dtype=noise.dtype, device=noise.device)
             if noise_head.dim() != 2 or noise_head.shape[0] > noise.shape[1] or noise_head.shape[1] != NUM_ACTIONS:
                 raise ValueError(f"noise_head of shape {tuple(noise_head.shape)}, expected (k <= "

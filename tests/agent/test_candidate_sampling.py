@@ -154,3 +154,26 @@ def test_shifted_noise_carries_the_played_plans_noise_into_the_next_search():
     assert agent._noise_head(0) is None                              # a new episode starts afresh
     with pytest.raises(ValueError, match="shifted_noise and warm_start"):
         PlannerConfig(shifted_noise=True, warm_start=True)
+
+
+def test_proposer_temperature_scales_the_starting_noise_and_one_changes_nothing():
+    model, history = _proposer(), _history()
+    history = history[-(model.cfg.history + 1):]
+    plain = LearnedProposer(model, PlannerConfig(num_candidates=3))
+    base = plain.propose(history, 80.0, 3, seed=5)
+    one = LearnedProposer(model, PlannerConfig(num_candidates=3, proposer_temperature=1.0))
+    np.testing.assert_array_equal(one.propose(history, 80.0, 3, seed=5), base)
+    cold = LearnedProposer(model, PlannerConfig(num_candidates=3, proposer_temperature=0.5))
+    plans = cold.propose(history, 80.0, 3, seed=5)
+    torch.testing.assert_close(cold.last_noise, 0.5 * plain.last_noise)
+    g = torch.Generator().manual_seed(5)
+    own = model.sample(history[None], rtg=[80.0], n_samples=3, sampler_cfg=cold.cfg.sampler,
+                       guidance=cold.cfg.proposer_guidance, generator=g, noise=0.5 * plain.last_noise).numpy()
+    np.testing.assert_array_equal(plans, own[:, : cold.cfg.horizon])   # the sampler started from that noise
+    # at a temperature near 0 every candidate starts from (almost) the same point: one plan
+    frozen = LearnedProposer(model, PlannerConfig(num_candidates=3, proposer_temperature=1e-6))
+    plans = frozen.propose(history, 80.0, 3, seed=5)
+    assert (plans == plans[0]).all()
+    for bad in (0.0, -1.0):
+        with pytest.raises(ValueError, match="proposer_temperature must be positive"):
+            PlannerConfig(proposer_temperature=bad)
