@@ -113,6 +113,8 @@ RECORD: tuple[Comparison, ...] = (
     Comparison("the paper's offline search budget (I = 10, J = 5)", _JOINT, _sr("i10_j5")),
     Comparison("proposer noise carried into the next search (seeds 0.. and 1000..)",
                _JOINT + _sr("joint_s1000"), _sr("shifted", "shifted_s1000")),
+    Comparison("proposer temperature 0.5 (seeds 0.. and 1000..; futility stop after Counter Circuit)",
+               _JOINT + _sr("joint_s1000"), _sr("t05", "t05_s1000")),
     Comparison("real time: J = 1", _rt(""), _rt("j1"), baseline_variant=REALTIME, candidate_variant=REALTIME),
     Comparison("real time: a two-step proposer sampler", _rt(""), _rt("steps2"), baseline_variant=REALTIME,
                candidate_variant=REALTIME),
