@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import enum
 import sys
+import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
@@ -55,6 +56,9 @@ class Comparison:
     outcome: Outcome = Outcome.DROPPED
     baseline_variant: str = SEARCH
     candidate_variant: str = SEARCH
+    # True where a candidate's seed blocks were run on only some layouts (the perfect world model's
+    # seeds 1000.. on Counter Circuit only); otherwise a layout with some blocks missing is an error.
+    partial: bool = False
 
 
 def _sr(*names: str) -> tuple[str, ...]:
@@ -125,7 +129,8 @@ RECORD: tuple[Comparison, ...] = (
     Comparison("unconditional, against inference with bc_train left out", _sr("loo"), _sr("uncond")),
     Comparison("tempered posterior T = 16, bc_train left out (against T = 1)", _sr("loo"), _sr("loo_t16")),
     Comparison("a perfect world model (the true rules, a copy of the partner)", _REPLAN1 + _sr("default_s1000"),
-               _sr("engine_replan1", "engine_s1000_grounded"), Outcome.CHECK, candidate_variant="engine / grounded"),
+               _sr("engine_replan1", "engine_s1000_grounded"), Outcome.CHECK, candidate_variant="engine / grounded",
+               partial=True),
 )
 
 
@@ -144,6 +149,9 @@ def measure(comparison: Comparison, layout: str, results: Path = RESULTS) -> dic
     candidate = _files(comparison.candidate, layout, results)
     if not candidate:
         return None
+    if len(candidate) < len(comparison.candidate) and not comparison.partial:
+        raise ValueError(f"{comparison.label!r}: {len(candidate)} of its {len(comparison.candidate)} candidate "
+                         f"blocks exist on {layout}; a missing block would silently shrink n")
     pairs = pair(load_cells(_files(comparison.baseline, layout, results), PARTNER, comparison.baseline_variant),
                  load_cells(candidate, PARTNER, comparison.candidate_variant))
     return paired_stats(pairs)
@@ -153,7 +161,7 @@ def measure_all(record: Sequence[Comparison] = RECORD, results: Path = RESULTS) 
     missing = missing_stems(record, results)
     if missing:
         raise ValueError(f"no result file under {results.name}/ for: {', '.join(missing)}")
-    return [{"label": c.label, "outcome": c.outcome.name.lower(),
+    return [{"label": c.label, "outcome": c.outcome,
              "layouts": {lay: measure(c, lay, results) for lay in LAYOUTS}} for c in record]
 
 
@@ -161,7 +169,8 @@ def paired_spread(rows: Sequence[dict], min_episodes: int = 16) -> float | None:
     """Median over the record of a paired difference's standard deviation per game (SE x sqrt(n)).
 
     Why: it says what a comparison of n games can resolve (2 x spread / sqrt(n) at two standard
-    errors), so the size of a future run can be fixed from the record instead of guessed."""
+    errors), so the size of a future run can be fixed from the record instead of guessed. Blocks of
+    fewer than ``min_episodes`` games (the real-time rows' 8) are left out: their SE is too rough."""
     sd = [s["difference_se"] * s["episodes"] ** 0.5 for r in rows for s in r["layouts"].values()
           if s is not None and s["episodes"] >= min_episodes]
     return float(np.median(sd)) if sd else None
@@ -175,14 +184,15 @@ def markdown(rows: Sequence[dict]) -> str:
         return f"{s['candidate_mean']:.1f} ({s['difference']:+.1f} ± {s['difference_se']:.1f}, n = {s['episodes']})"
     out = ["| change | outcome | Counter Circuit | Multi-Strategy |", "|---|---|---|---|"]
     for r in rows:
-        out.append(f"| {r['label']} | {Outcome[r['outcome'].upper()].value} | "
+        out.append(f"| {r['label']} | {r['outcome'].value} | "
                    + " | ".join(cell(r["layouts"][lay]) for lay in LAYOUTS) + " |")
     sd = paired_spread(rows)
     if sd is not None:
-        out += ["", f"Over these comparisons a paired difference has a median standard deviation of {sd:.1f} points "
-                f"per game, so 16 games per layout resolve about ±{2 * sd / 16 ** 0.5:.0f} points at two standard "
-                f"errors, 32 games about ±{2 * sd / 32 ** 0.5:.0f}, and ±5 needs about "
-                f"{round((2 * sd / 5) ** 2)} games."]
+        out += ["", *textwrap.wrap(
+            f"Over these comparisons a paired difference has a median standard deviation of {sd:.1f} points "
+            f"per game, so 16 games per layout resolve about ±{2 * sd / 16 ** 0.5:.0f} points at two standard "
+            f"errors, 32 games about ±{2 * sd / 32 ** 0.5:.0f}, and ±5 needs about {round((2 * sd / 5) ** 2)} "
+            "games.", width=100)]
     return "\n".join(out)
 
 
@@ -190,7 +200,7 @@ def plot(rows: Sequence[dict], png: Path) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    colour = {"shipped": "tab:green", "dropped": "0.45", "check": "tab:blue"}
+    colour = {Outcome.SHIPPED: "tab:green", Outcome.DROPPED: "0.45", Outcome.CHECK: "tab:blue"}
     fig, axes = plt.subplots(1, len(LAYOUTS), figsize=(13, 0.32 * len(rows) + 1.6), sharey=True, squeeze=False)
     ys = list(range(len(rows)))[::-1]
     for ax, layout in zip(axes[0], LAYOUTS):
@@ -234,8 +244,9 @@ def main(argv: list[str] | None = None) -> int:
         for r in rows:
             cells = [f"{lay[:2]} {s['difference']:+6.1f} ± {s['difference_se']:4.1f} (n={s['episodes']:2d})"
                      if s else f"{lay[:2]} {'-':>20s}" for lay, s in r["layouts"].items()]
-            print(f"{r['label'][:70]:70s} {r['outcome']:8s} " + "  ".join(cells))
-    atomic_write_json(a.json, {"partner": PARTNER, "paired_sd_per_game": paired_spread(rows), "rows": rows})
+            print(f"{r['label'][:70]:70s} {r['outcome'].name.lower():8s} " + "  ".join(cells))
+    atomic_write_json(a.json, {"partner": PARTNER, "paired_sd_per_game": paired_spread(rows),
+                               "rows": [{**r, "outcome": r["outcome"].name.lower()} for r in rows]})
     plot(rows, a.png)
     print(f"wrote {a.json.name} and {a.png.name}", file=sys.stderr)
     return 0

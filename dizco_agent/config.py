@@ -334,7 +334,8 @@ class PlannerConfig:
     # of its noise and ends nearer the modes of the expert's behaviour (low-temperature sampling),
     # so fewer candidates take the expert's rarer random steps. 1 samples as the proposer was trained.
     # With bc_train at 0.5 (--proposer-temperature 0.5), counter circuit, seeds 0.. and 1000..:
-    # 80.0 vs 94.4 (paired -14.4 +- 4.3, n = 32); by the futility stop fixed before, not run further.
+    # 80.0 vs 94.4 (paired -14.4 +- 4.3, n = 32); stopped there by a futility stop added to the
+    # rule after the first block (docs/agent_results.md), so multi-strategy was not run.
     proposer_temperature: float = 1.0
     device: str = "auto"               # "auto" picks CUDA when present
     seed: int = 0

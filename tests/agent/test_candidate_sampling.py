@@ -156,13 +156,14 @@ def test_shifted_noise_carries_the_played_plans_noise_into_the_next_search():
         PlannerConfig(shifted_noise=True, warm_start=True)
 
 
-def test_proposer_temperature_scales_the_starting_noise_and_one_changes_nothing():
+def test_proposer_temperature_scales_the_starting_noise():
     model, history = _proposer(), _history()
     history = history[-(model.cfg.history + 1):]
     plain = LearnedProposer(model, PlannerConfig(num_candidates=3))
-    base = plain.propose(history, 80.0, 3, seed=5)
-    one = LearnedProposer(model, PlannerConfig(num_candidates=3, proposer_temperature=1.0))
-    np.testing.assert_array_equal(one.propose(history, 80.0, 3, seed=5), base)
+    plain.propose(history, 80.0, 3, seed=5)
+    # at the default temperature the noise is the generator's own draw, unscaled
+    torch.testing.assert_close(plain.last_noise, torch.randn((3, model.cfg.horizon, 6),
+                                                             generator=torch.Generator().manual_seed(5)))
     cold = LearnedProposer(model, PlannerConfig(num_candidates=3, proposer_temperature=0.5))
     plans = cold.propose(history, 80.0, 3, seed=5)
     torch.testing.assert_close(cold.last_noise, 0.5 * plain.last_noise)

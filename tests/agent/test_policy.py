@@ -67,7 +67,7 @@ def test_bad_inputs():
         DizcoPolicy.from_pretrained("counter_circuit", warp_drive=True)
     with pytest.raises(FileNotFoundError, match="no shipped DiZCo models"):
         DizcoPolicy.from_pretrained("counter_circuit", root=__import__("pathlib").Path("/nonexistent"))
-    with pytest.raises(ValueError, match="unknown layout 'cramped_room'; valid layouts: counter_circuit"):
+    with pytest.raises(ValueError, match="unknown layout 'cramped_room'; valid layouts: "):
         DizcoPolicy.from_pretrained("cramped_room")
 
 

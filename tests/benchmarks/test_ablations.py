@@ -321,6 +321,9 @@ def test_planner_flags_reach_the_planner_and_default_to_its_config():
     sampling = ablation_common.planner_from(parser.parse_args(["--common-noise", "--candidate-rtg-scales", "1", "1.25",
                                                                "0.75", "1.5", "0.5"]), models)
     assert sampling.common_noise and sampling.candidate_rtg_scales == (1.0, 1.25, 0.75, 1.5, 0.5)
+    assert default.proposer_temperature == reference.proposer_temperature == 1.0
+    assert ablation_common.planner_from(parser.parse_args(["--proposer-temperature", "0.5"]),
+                                        models).proposer_temperature == 0.5
     # ... and on to the inference of the agent a cell builds
     hyps = tuple(registry.training_population("counter_circuit")[:2])
     agent = ablation_common.build_agent(models, "counter_circuit", ablation_common.Variant(cfg, hypotheses=hyps),

@@ -70,6 +70,25 @@ def test_latency_tiny(tmp_path):
     assert rows[-2]["proposer_guidance"] == 1.5
 
 
+def test_readme_latency_table_is_the_shipped_json():
+    """Each row of the README's latency table is the two layouts' JSON rounded, not typed in."""
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[2]
+    readme = root.joinpath("README.md").read_text()
+    docs = {layout: {c["name"]: c for c in json.loads(
+        (root / f"benchmarks/results/latency_{layout}.json").read_text())["configs"]}
+        for layout in ("counter_circuit", "multi_strategy")}
+    rows = {"realtime": "real-time (I = 5, J = 2), unconditional partner",
+            "realtime_partner_joint": "real-time, partner condition joined with the plan's",
+            "realtime_partner_composed": "real-time, partner condition composed with the plan's",
+            "realtime_agent": "`realtime_agent`", "paper": "the paper's (I = 10, J = 5)"}
+    for name, label in rows.items():
+        [line] = [ln for ln in readme.splitlines() if ln.startswith(f"| {label}")]
+        cells = [f"{round(docs[lay][name]['median_ms'])} / {round(docs[lay][name]['p95_ms'])}"
+                 for lay in ("counter_circuit", "multi_strategy")]
+        assert line.endswith(f"| {cells[0]} | {cells[1]} |"), f"README's latency row {name!r}: {line}"
+
+
 @pytest.mark.parametrize("workers", [1, 2])
 def test_zsc_table_tiny(tmp_path, capsys, monkeypatch, workers):
     import dizco_agent.policy

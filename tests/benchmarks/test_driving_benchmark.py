@@ -118,14 +118,15 @@ def test_driving_probe_reads_what_the_shipped_model_predicts(tmp_path, capsys):
     assert "composed" in capsys.readouterr().out
 
 
-def test_readme_driving_table_is_the_benchmark_json():
-    """The README's N-vehicle table is the shipped JSON rounded, not typed in by hand."""
+def test_driving_tables_of_the_docs_are_the_benchmark_json():
+    """The README's (and the driving record's) N-vehicle table is the shipped JSON rounded, not typed in."""
     from pathlib import Path
     root = Path(__file__).resolve().parents[2]
     rows = json.loads((root / "benchmarks/results/driving_grid5_ttc4.json").read_text())["rows"]
     cell = {(r["method"], r["n_vehicles"]): f"{r['reward']:.2f}, {100 * r['collision_rate']:.0f}%" for r in rows}
-    readme = root.joinpath("README.md").read_text()
     methods = ("dizco_composed", "dizco_nearest", "tree_search", "idm", "ppo")
-    for n in (2, 4, 6, 8):
-        line = f"| {n} | " + " | ".join(cell[(m, n)] for m in methods) + " |"
-        assert line in readme, f"README's driving row for N = {n} is not the JSON's: {line}"
+    for doc in ("README.md", "docs/driving_results.md"):
+        text = root.joinpath(doc).read_text()
+        for n in (2, 4, 6, 8):
+            line = f"| {n} | " + " | ".join(cell[(m, n)] for m in methods) + " |"
+            assert line in text, f"{doc}'s driving row for N = {n} is not the JSON's: {line}"

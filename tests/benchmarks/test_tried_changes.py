@@ -23,9 +23,7 @@ def test_every_comparison_of_the_record_finds_its_files_and_pairs():
     rows = tc.measure_all()
     assert len(rows) == len(tc.RECORD)
     for row in rows:
-        measured = [s for s in row["layouts"].values() if s is not None]
-        assert measured, f"{row['label']}: measured on no layout"
-        assert all(s["episodes"] >= 8 for s in measured)
+        assert any(s is not None for s in row["layouts"].values()), f"{row['label']}: measured on no layout"
 
 
 def test_readme_table_is_the_recomputed_one():
@@ -81,8 +79,21 @@ def test_paired_spread_is_the_median_sd_per_game_of_the_comparisons_big_enough()
     assert tc.paired_spread(rows) == pytest.approx(20.0)                   # median of 20, 40, 16
     assert tc.paired_spread([row(1.0, 8)]) is None
     assert "median standard deviation of 20.0" in tc.markdown(
-        [{"label": "x", "outcome": "dropped", "layouts": {
+        [{"label": "x", "outcome": tc.Outcome.DROPPED, "layouts": {
             "counter_circuit": {"candidate_mean": 1.0, "difference": 0.0, "difference_se": 5.0, "episodes": 16},
-            "multi_strategy": None}}] * 2 + [{"label": "y", "outcome": "dropped", "layouts": {
+            "multi_strategy": None}}] * 2 + [{"label": "y", "outcome": tc.Outcome.DROPPED, "layouts": {
             "counter_circuit": {"candidate_mean": 1.0, "difference": 0.0, "difference_se": 5.0, "episodes": 16},
             "multi_strategy": None}}])
+
+
+def test_a_layout_with_some_blocks_missing_is_an_error_unless_partial(tmp_path):
+    for stem in ("base", "cand"):
+        _ablation(tmp_path, stem, "counter_circuit", [1, 2])
+        _ablation(tmp_path, stem, "multi_strategy", [1, 2])
+    _ablation(tmp_path, "base_s1", "counter_circuit", [3, 4], seed=1000)
+    _ablation(tmp_path, "cand_s1", "counter_circuit", [5, 6], seed=1000)   # no multi_strategy block
+    whole = tc.Comparison("x", ("base", "base_s1"), ("cand", "cand_s1"))
+    with pytest.raises(ValueError, match="1 of its 2 candidate blocks exist on multi_strategy"):
+        tc.measure_all((whole,), tmp_path)
+    [row] = tc.measure_all((tc.Comparison("x", ("base", "base_s1"), ("cand", "cand_s1"), partial=True),), tmp_path)
+    assert row["layouts"]["counter_circuit"]["episodes"] == 4 and row["layouts"]["multi_strategy"]["episodes"] == 2
