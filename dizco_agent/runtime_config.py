@@ -19,7 +19,10 @@ class RuntimeConfig:
     # training partner bc_train (real-time ablation, counter circuit, n = 10 over seeds 0 and 7):
     # 38.0 at 8, 15.0 at 4 (n = 4); without lookahead 20.0 at 8. A landed plan fills the queue
     # to 8, so the next starts one tick later; at 16 it starts at once (173 plans per episode
-    # instead of 128), for no gain: with the joint world condition, n = 8, 65.0 vs 67.5 at 8.
+    # instead of 128), for no gain: with the joint world condition, n = 8, 65.0 vs 67.5 at 8. With
+    # the fast planner (a plan in under a tick, so at 16 one per tick) on seeds 1000.., n = 16:
+    # counter circuit 81.2 vs 83.8 (-2.5 +- 10.8), multi-strategy 78.8 vs 62.5 (+16.2 +- 6.6),
+    # pooled +6.9 +- 6.5: under the two standard errors and below on one layout, so it stays 8.
     replan_threshold: int = 8
     synchronous: bool = False          # True: plan in the caller's thread (offline evaluation)
     fallback_action: int = 4           # STAY when the queue is empty
