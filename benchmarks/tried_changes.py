@@ -69,6 +69,11 @@ def _rt(*names: str) -> tuple[str, ...]:
     return tuple("ablation_realtime_bc_train" + (f"_{n}" if n else "") for n in names)
 
 
+def _realtime(label: str, baseline: str, candidate: str, outcome: Outcome = Outcome.DROPPED) -> Comparison:
+    """A comparison of two real-time ablation runs (their cells are the asynchronous agent's)."""
+    return Comparison(f"real time: {label}", _rt(baseline), _rt(candidate), outcome, REALTIME, REALTIME)
+
+
 # In the order the defaults changed. Each baseline is the default of its day: a plan every 2 steps
 # with grounded scoring (``grounded``), then every step (``replan1``), then with the joined
 # conditions (``joint``, the shipped default; ``joint_s1000`` is it on seeds 1000..).
@@ -78,8 +83,8 @@ RECORD: tuple[Comparison, ...] = (
                baseline_variant="learned / paper"),
     Comparison("a plan every step (against every 2)", _OLD, _REPLAN1, Outcome.SHIPPED),
     Comparison("plan and partner conditions joined (against eq. 3)", _REPLAN1, _JOINT, Outcome.SHIPPED),
-    Comparison("real time: one world-model step, no reward-to-go CFG (seeds 1000..)", _rt("shipped_seed1000"),
-               _rt("fast_seed1000"), Outcome.SHIPPED, REALTIME, REALTIME),
+    _realtime("one world-model step, no reward-to-go CFG (seeds 1000..)", "shipped_seed1000", "fast_seed1000",
+              Outcome.SHIPPED),
     # Dropped, judged against the default of their day.
     Comparison("rank by the mean over J (plan every 2)", _OLD, _sr("grounded_mean"),
                candidate_variant="learned / grounded_mean"),
@@ -119,14 +124,11 @@ RECORD: tuple[Comparison, ...] = (
                _JOINT + _sr("joint_s1000"), _sr("shifted", "shifted_s1000")),
     Comparison("proposer temperature 0.5 (seeds 0.. and 1000..; futility stop after Counter Circuit)",
                _JOINT + _sr("joint_s1000"), _sr("t05", "t05_s1000")),
-    Comparison("real time: re-plan as soon as a plan lands (threshold 16; seeds 1000..)",
-               _rt("shipped_rerun_seed1000"), _rt("replan16_seed1000"), baseline_variant=REALTIME,
-               candidate_variant=REALTIME),
-    Comparison("real time: J = 1", _rt(""), _rt("j1"), baseline_variant=REALTIME, candidate_variant=REALTIME),
-    Comparison("real time: a two-step proposer sampler", _rt(""), _rt("steps2"), baseline_variant=REALTIME,
-               candidate_variant=REALTIME),
-    Comparison("real time: two torch threads instead of one", _rt(""), _rt("threads2"), baseline_variant=REALTIME,
-               candidate_variant=REALTIME),
+    _realtime("re-plan as soon as a plan lands (threshold 16; seeds 1000..)", "shipped_rerun_seed1000",
+              "replan16_seed1000"),
+    _realtime("J = 1", "", "j1"),
+    _realtime("a two-step proposer sampler", "", "steps2"),
+    _realtime("two torch threads instead of one", "", "threads2"),
     # What the bc_train cells are worth to inference (a check), and what a stranger's inference is judged against.
     Comparison("inference with bc_train left out of its hypotheses", _JOINT, _sr("loo"), Outcome.CHECK),
     Comparison("unconditional, against inference with bc_train left out", _sr("loo"), _sr("uncond")),
