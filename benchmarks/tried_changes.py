@@ -146,7 +146,7 @@ def _files(stems: Sequence[str], layout: str, results: Path) -> list[Path]:
 def missing_stems(record: Sequence[Comparison] = RECORD, results: Path = RESULTS) -> list[str]:
     """Stems that name no file on any layout: a typo or a result that was never kept."""
     stems = {s for c in record for s in c.baseline + c.candidate}
-    return sorted(s for s in stems if not any((results / f"{s}_{lay}.json").exists() for lay in LAYOUTS))
+    return sorted(s for s in stems if not any(_files((s,), lay, results) for lay in LAYOUTS))
 
 
 def measure(comparison: Comparison, layout: str, results: Path = RESULTS) -> dict | None:
