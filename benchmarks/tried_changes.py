@@ -69,9 +69,13 @@ def _rt(*names: str) -> tuple[str, ...]:
     return tuple("ablation_realtime_bc_train" + (f"_{n}" if n else "") for n in names)
 
 
-def _realtime(label: str, baseline: str, candidate: str, outcome: Outcome = Outcome.DROPPED) -> Comparison:
-    """A comparison of two real-time ablation runs (their cells are the asynchronous agent's)."""
-    return Comparison(f"real time: {label}", _rt(baseline), _rt(candidate), outcome, REALTIME, REALTIME)
+def _realtime(label: str, baseline: str | tuple[str, ...], candidate: str | tuple[str, ...],
+              outcome: Outcome = Outcome.DROPPED) -> Comparison:
+    """A comparison of real-time ablation runs (their cells are the asynchronous agent's); a tuple
+    of names pools several seed blocks per side."""
+    def names(n: str | tuple[str, ...]) -> tuple[str, ...]:
+        return _rt(n) if isinstance(n, str) else _rt(*n)
+    return Comparison(f"real time: {label}", names(baseline), names(candidate), outcome, REALTIME, REALTIME)
 
 
 # In the order the defaults changed. Each baseline is the default of its day: a plan every 2 steps
@@ -85,6 +89,9 @@ RECORD: tuple[Comparison, ...] = (
     Comparison("plan and partner conditions joined (against eq. 3)", _REPLAN1, _JOINT, Outcome.SHIPPED),
     _realtime("one world-model step, no reward-to-go CFG (seeds 1000..)", "shipped_seed1000", "fast_seed1000",
               Outcome.SHIPPED),
+    _realtime("re-plan as soon as a plan lands (threshold 16), on the virtual clock at one tick "
+              "(seeds 2000.. and 3000..)", ("virtual1_shipped_seed2000", "virtual1_shipped_seed3000"),
+              ("virtual1_replan16_seed2000", "virtual1_replan16_seed3000"), Outcome.SHIPPED),
     # Dropped, judged against the default of their day.
     Comparison("rank by the mean over J (plan every 2)", _OLD, _sr("grounded_mean"),
                candidate_variant="learned / grounded_mean"),
@@ -124,7 +131,7 @@ RECORD: tuple[Comparison, ...] = (
                _JOINT + _sr("joint_s1000"), _sr("shifted", "shifted_s1000")),
     Comparison("proposer temperature 0.5 (seeds 0.. and 1000..; futility stop after Counter Circuit)",
                _JOINT + _sr("joint_s1000"), _sr("t05", "t05_s1000")),
-    _realtime("re-plan as soon as a plan lands (threshold 16; seeds 1000..)", "shipped_rerun_seed1000",
+    _realtime("re-plan as soon as a plan lands (threshold 16; wall clock, seeds 1000..; its first rule)", "shipped_rerun_seed1000",
               "replan16_seed1000"),
     _realtime("J = 1", "", "j1"),
     _realtime("a two-step proposer sampler", "", "steps2"),

@@ -13,17 +13,20 @@ class RuntimeConfig:
     """The asynchronous action queue (paper section 4.2, appendix B)."""
 
     queue_size: int = 32               # H_fixed actions at most
-    # Re-plan when fewer actions than this remain. 8 (= async_plan_steps) re-plans as soon as a
-    # plan lands, so each plays only the 1-2 ticks the next one takes, as the synchronous agent
-    # re-plans every 1-2 steps; at 4 each plan played ~5 steps open-loop. With lookahead, vs the
-    # training partner bc_train (real-time ablation, counter circuit, n = 10 over seeds 0 and 7):
-    # 38.0 at 8, 15.0 at 4 (n = 4); without lookahead 20.0 at 8. A landed plan fills the queue
-    # to 8, so the next starts one tick later; at 16 it starts at once (173 plans per episode
-    # instead of 128), for no gain: with the joint world condition, n = 8, 65.0 vs 67.5 at 8. With
-    # the fast planner (a plan in under a tick, so at 16 one per tick) on seeds 1000.., n = 16:
-    # counter circuit 81.2 vs 83.8 (-2.5 +- 10.8), multi-strategy 78.8 vs 62.5 (+16.2 +- 6.6),
-    # pooled +6.9 +- 6.5: under the two standard errors and below on one layout, so it stays 8.
-    replan_threshold: int = 8
+    # Re-plan when fewer actions than this remain. A landed plan fills the queue to async_plan_steps
+    # (8): at 8 the next plan starts one tick after a plan lands, above 8 at once. At 4 each plan
+    # played ~5 steps open-loop: with lookahead, vs the training partner bc_train (real-time
+    # ablation, counter circuit, n = 10 over seeds 0 and 7) 38.0 at 8, 15.0 at 4 (n = 4); without
+    # lookahead 20.0 at 8. With the slower planner 16 gave no gain (173 plans per episode instead
+    # of 128; joint world condition, n = 8, 65.0 vs 67.5 at 8). The fast planner below lands a plan
+    # in under a tick, so at 16 the agent plans every tick (400 plans per episode instead of 200).
+    # On the wall clock, seeds 1000.., n = 16: counter circuit -2.5 +- 10.8, multi-strategy +16.2
+    # +- 6.6, pooled +6.9 +- 6.5 (under two standard errors). Then, by a rule fixed before the
+    # run, on the virtual clock at one tick (as the fast planner lands in play) on new seeds
+    # 2000.. and 3000.., n = 32 per layout: counter circuit 81.9 vs 69.4 (+12.5 +- 7.2),
+    # multi-strategy 68.1 vs 59.4 (+8.8 +- 5.6), pooled +10.6 +- 4.5 (n = 64, 2.4 standard
+    # errors), so 16.
+    replan_threshold: int = 16
     synchronous: bool = False          # True: plan in the caller's thread (offline evaluation)
     fallback_action: int = 4           # STAY when the queue is empty
     # Actions grounded per plan when asynchronous (PlannerConfig.plan_steps when synchronous). A
