@@ -61,6 +61,9 @@ class RuntimeConfig:
     # 68.8 / 55.0, paired +17.5 +- 6.3 / +6.2 +- 8.3, pooled +11.9 +- 5.2 (n = 32). Offline they
     # stay 4 and 1.5 (PlannerConfig: one step lost 15.0 +- 7.6 on multi-strategy, no CFG 3.8 +-
     # 5.5 on counter circuit). The proposer-alone agent's real-time plans sample without CFG too.
+    # With a plan every tick (replan_threshold 16), 2 world steps on the virtual clock, seeds 2000..
+    # and 3000..: -0.9 +- 0.9 pooled (n = 64; 60 of 64 games scored the same) and p95 over a tick
+    # on counter circuit (161-167 ms), so 1.
     async_world_sampler_steps: int | None = 1
     async_proposer_guidance: float | None = 1.0
     # Asynchronous semantics on a virtual clock (evaluation only, never live play): each plan is
