@@ -177,3 +177,19 @@ def test_virtual_clock_planner_errors_raise():
     with pytest.raises(RuntimeError, match="world model exploded"):
         rt.act(None)
     assert rt.stats.planner_errors == 1
+
+
+@pytest.mark.parametrize("threshold, plans", [(16, 39), (8, 20)])
+def test_the_default_threshold_plans_every_tick_when_plans_land_within_one(threshold, plans):
+    # A look-ahead plan of async_plan_steps actions landing one tick after it started (the fast
+    # planner in play) leaves the queue full: at the default threshold, above the plan's length,
+    # the next starts the tick one lands; at 8 it waits a tick, so a plan every 2 ticks.
+    steps = RuntimeConfig().async_plan_steps
+
+    def planner(obs, committed):
+        return [1] * steps
+
+    rt = AgentRuntime(planner, RuntimeConfig(replan_threshold=threshold, simulated_latency=1))
+    played = [rt.act(t) for t in range(40)]
+    assert rt.stats.plans == plans and rt.stats.underruns == 1 and played[1:] == [1] * 39
+    assert RuntimeConfig().replan_threshold == 16
