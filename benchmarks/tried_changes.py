@@ -69,29 +69,29 @@ def _rt(*names: str) -> tuple[str, ...]:
     return tuple("ablation_realtime_bc_train" + (f"_{n}" if n else "") for n in names)
 
 
-def _realtime(label: str, baseline: str | tuple[str, ...], candidate: str | tuple[str, ...],
+def _realtime(label: str, baseline: tuple[str, ...], candidate: tuple[str, ...],
               outcome: Outcome = Outcome.DROPPED) -> Comparison:
-    """A comparison of real-time ablation runs (their cells are the asynchronous agent's); a tuple
-    of names pools several seed blocks per side."""
-    def names(n: str | tuple[str, ...]) -> tuple[str, ...]:
-        return _rt(n) if isinstance(n, str) else _rt(*n)
-    return Comparison(f"real time: {label}", names(baseline), names(candidate), outcome, REALTIME, REALTIME)
+    """A comparison of real-time ablation runs (stems from ``_rt``; their cells are the asynchronous agent's)."""
+    return Comparison(f"real time: {label}", baseline, candidate, outcome, REALTIME, REALTIME)
 
 
 # In the order the defaults changed. Each baseline is the default of its day: a plan every 2 steps
 # with grounded scoring (``grounded``), then every step (``replan1``), then with the joined
 # conditions (``joint``, the shipped default; ``joint_s1000`` is it on seeds 1000..).
 _OLD, _REPLAN1, _JOINT = _sr("grounded"), _sr("replan1"), _sr("joint")
+# The real-time default of its day: a plan every 2 ticks (``_RT``, seeds 0..), then a plan every tick
+# (``_RT_EVERY_TICK``, the shipped one, on the virtual clock's seeds 2000.. and 3000..).
+_RT, _RT_EVERY_TICK = _rt(""), _rt("virtual1_replan16_seed2000", "virtual1_replan16_seed3000")
 RECORD: tuple[Comparison, ...] = (
     Comparison("grounded scoring (against scoring the imagined frames)", _OLD, _OLD, Outcome.SHIPPED,
                baseline_variant="learned / paper"),
     Comparison("a plan every step (against every 2)", _OLD, _REPLAN1, Outcome.SHIPPED),
     Comparison("plan and partner conditions joined (against eq. 3)", _REPLAN1, _JOINT, Outcome.SHIPPED),
-    _realtime("one world-model step, no reward-to-go CFG (seeds 1000..)", "shipped_seed1000", "fast_seed1000",
-              Outcome.SHIPPED),
+    _realtime("one world-model step, no reward-to-go CFG (seeds 1000..)", _rt("shipped_seed1000"),
+              _rt("fast_seed1000"), Outcome.SHIPPED),
     _realtime("re-plan as soon as a plan lands (threshold 16), on the virtual clock at one tick "
-              "(seeds 2000.. and 3000..)", ("virtual1_shipped_seed2000", "virtual1_shipped_seed3000"),
-              ("virtual1_replan16_seed2000", "virtual1_replan16_seed3000"), Outcome.SHIPPED),
+              "(seeds 2000.. and 3000..)", _rt("virtual1_shipped_seed2000", "virtual1_shipped_seed3000"),
+              _RT_EVERY_TICK, Outcome.SHIPPED),
     # Dropped, judged against the default of their day.
     Comparison("rank by the mean over J (plan every 2)", _OLD, _sr("grounded_mean"),
                candidate_variant="learned / grounded_mean"),
@@ -132,16 +132,14 @@ RECORD: tuple[Comparison, ...] = (
     Comparison("proposer temperature 0.5 (seeds 0.. and 1000..; futility stop after Counter Circuit)",
                _JOINT + _sr("joint_s1000"), _sr("t05", "t05_s1000")),
     _realtime("re-plan as soon as a plan lands (threshold 16; wall clock, seeds 1000..; its first rule)",
-              "shipped_rerun_seed1000", "replan16_seed1000"),
-    _realtime("two world-model sampler steps, virtual clock (seeds 2000.. and 3000..)",
-              ("virtual1_replan16_seed2000", "virtual1_replan16_seed3000"),
-              ("virtual1_world2_seed2000", "virtual1_world2_seed3000")),
+              _rt("shipped_rerun_seed1000"), _rt("replan16_seed1000")),
+    _realtime("two world-model sampler steps, virtual clock (seeds 2000.. and 3000..)", _RT_EVERY_TICK,
+              _rt("virtual1_world2_seed2000", "virtual1_world2_seed3000")),
     _realtime("one candidate and one simulation, the proposer's draw alone (virtual clock; a check)",
-              ("virtual1_replan16_seed2000", "virtual1_replan16_seed3000"),
-              ("virtual1_i1_j1_seed2000", "virtual1_i1_j1_seed3000"), Outcome.CHECK),
-    _realtime("J = 1", "", "j1"),
-    _realtime("a two-step proposer sampler", "", "steps2"),
-    _realtime("two torch threads instead of one", "", "threads2"),
+              _RT_EVERY_TICK, _rt("virtual1_i1_j1_seed2000", "virtual1_i1_j1_seed3000"), Outcome.CHECK),
+    _realtime("J = 1", _RT, _rt("j1")),
+    _realtime("a two-step proposer sampler", _RT, _rt("steps2")),
+    _realtime("two torch threads instead of one", _RT, _rt("threads2")),
     # What the bc_train cells are worth to inference (a check), and what a stranger's inference is judged against.
     Comparison("inference with bc_train left out of its hypotheses", _JOINT, _sr("loo"), Outcome.CHECK),
     Comparison("unconditional, against inference with bc_train left out", _sr("loo"), _sr("uncond")),
