@@ -192,4 +192,8 @@ def test_the_default_threshold_plans_every_tick_when_plans_land_within_one(thres
     rt = AgentRuntime(planner, RuntimeConfig(replan_threshold=threshold, simulated_latency=1))
     played = [rt.act(t) for t in range(40)]
     assert rt.stats.plans == plans and rt.stats.underruns == 1 and played[1:] == [1] * 39
+
+
+def test_the_default_threshold_is_the_one_measured_above():
+    # The parametrized case above pins what 16 does; this pins that 16 is what ships.
     assert RuntimeConfig().replan_threshold == 16
