@@ -28,6 +28,7 @@ from baselines.policy import Policy
 from dizco_agent.config import PlannerConfig, ProposerConfig, ValueConfig, WorldConditioning, WorldModelConfig
 from dizco_agent.policy import CHECKPOINTS, DizcoPolicy, pick_device
 from dizco_agent.runtime_config import RuntimeConfig
+from dizco_envs.code_version import code_version
 
 RESULTS = Path(__file__).resolve().parent / "results"
 HELD_OUT = tuple(registry.HELD_OUT)                 # human_proxy, scripted_human_like
@@ -306,9 +307,10 @@ def hypotheses_without(hypotheses: tuple, partner: str) -> tuple:
 
 
 def header(name: str, args: argparse.Namespace, models: Models, argv: Sequence[str] | None) -> dict:
-    """What every ablation JSON starts with: the command, seeds, counts and which models ran."""
+    """What every ablation JSON starts with: the command and the commit it reproduces at, seeds,
+    counts and which models ran."""
     return {"ablation": name, "layout": args.layout, "command": module_command("benchmarks.ablations", argv),
-            "seed": args.seed, "episodes_per_seat": getattr(args, "episodes", None),
+            "code": code_version(), "seed": args.seed, "episodes_per_seat": getattr(args, "episodes", None),
             "episode_steps": getattr(args, "steps", None), "models": models.info(),
             "torch_threads": torch.get_num_threads()}
 

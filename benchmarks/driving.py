@@ -50,6 +50,7 @@ from baselines.config_cli import module_command
 from dizco_agent.driving.dataset import ExpertDataConfig
 from dizco_envs import highway_merge_v0
 from dizco_envs.atomic_file import atomic_write_json
+from dizco_envs.code_version import code_version
 from dizco_envs.highway.scenario import IDLE, TARGET_SPEEDS
 
 METHODS = ("dizco_composed", "dizco_nearest", "tree_search", "idm", "ppo", "dizco_product")
@@ -251,7 +252,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     setups = {m: driver_setup(m, a) for m in a.methods}
-    command = module_command("benchmarks.driving", argv)
+    command, code = module_command("benchmarks.driving", argv), code_version()
     rows: list[dict[str, Any]] = []
     if a.json and Path(a.json).exists():
         # Rows of methods not run now stay as they are; those of the methods run are kept only where
@@ -267,7 +268,7 @@ def main(argv: list[str] | None = None) -> int:
         for e in range(a.episodes):
             eps.append(run_episode(drivers[method], n, a.seed + e, a.horizon, tuple(a.target_speeds)))
             bar.update(1)
-        rows.append({**summarise(method, n, eps), "setup": setups[method], "command": command})
+        rows.append({**summarise(method, n, eps), "setup": setups[method], "command": command, "code": code})
         bar.set_postfix(method=method, n=n, reward=f"{rows[-1]['reward']:.2f}")
         if a.json:
             atomic_write_json(Path(a.json), {"rows": rows})

@@ -34,6 +34,7 @@ from dizco_agent.policy import CHECKPOINTS, DizcoPolicy
 from dizco_agent.runtime_config import RuntimeConfig
 from dizco_envs import overcooked_v0
 from dizco_envs.atomic_file import atomic_write_json
+from dizco_envs.code_version import code_version
 
 
 @dataclass(frozen=True)
@@ -132,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"| {r['name']} | {r['I']} | {r['J']} | {r['H']} | {r['median_ms']:.1f} | {r['p95_ms']:.1f} |")
     if args.json:
         command = module_command("benchmarks.latency", argv)
-        atomic_write_json(args.json, {"configs": result["configs"], "command": command,
+        atomic_write_json(args.json, {"configs": result["configs"], "command": command, "code": code_version(),
                                       **{k: v for k, v in result.items() if k != "configs"}})
     return 0
 
