@@ -5,7 +5,9 @@ Why: a result records the command that made it, but the command's defaults move 
 written). The command reproduces the result at the commit it was run at; with the commit recorded
 beside it, that is a lookup rather than an archaeology of the record.
 
-Outside a git checkout (an installed wheel, a tarball) both fields are None: nothing is guessed.
+Outside a git checkout (an installed wheel, a tarball) both fields are None: nothing is guessed,
+nor when the folder sits inside some other repository (a virtual environment kept in a checkout
+of another project) rather than being that checkout's root.
 """
 from __future__ import annotations
 
@@ -30,6 +32,9 @@ def code_version(root: Path | None = None) -> dict[str, str | bool | None]:
     ``dirty`` counts tracked files only: a run writes its own outputs (untracked) while it runs,
     which says nothing about the code that ran."""
     root = _ROOT if root is None else Path(root)
+    top = _git("rev-parse", "--show-toplevel", root=root)
+    if top is None or Path(top.strip()).resolve() != root.resolve():
+        return {"commit": None, "dirty": None}
     sha = _git("rev-parse", "--verify", "HEAD", root=root)
     if sha is None:
         return {"commit": None, "dirty": None}

@@ -32,3 +32,17 @@ def test_a_clean_checkout_reports_its_head_and_not_dirty(tmp_path):
 
 def test_outside_a_checkout_nothing_is_guessed(tmp_path):
     assert code_version(tmp_path) == {"commit": None, "dirty": None}
+
+
+@needs_git
+def test_a_folder_inside_another_repository_is_not_taken_for_a_checkout(tmp_path):
+    # An installed copy of the package can live in a virtual environment kept inside some other
+    # project's clone: that clone's commit says nothing about this code.
+    _git(tmp_path, "init", "-q")
+    (tmp_path / "a.py").write_text("x = 1\n")
+    _git(tmp_path, "add", "a.py")
+    _git(tmp_path, "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "one")
+    inner = tmp_path / "venv" / "site-packages"
+    inner.mkdir(parents=True)
+    assert code_version(inner) == {"commit": None, "dirty": None}
+    assert code_version(tmp_path)["commit"] is not None
