@@ -277,6 +277,8 @@ def add_planner(parser: argparse.ArgumentParser, partner_mode: bool = True) -> N
                         help="scale of the proposer's starting noise (< 1: plans nearer its modes)")
     parser.add_argument("--partner-temperature", type=float, default=d.partner_temperature,
                         help="partner inference's posterior temperature (> 1 hedges over several partners)")
+    parser.add_argument("--unlock-steps", type=int, default=d.unlock_steps, metavar="K",
+                        help="step out of a lock after K ticks of both players still side by side")
 
 
 def planner_from(args: argparse.Namespace, models: Models, **overrides: Any) -> PlannerConfig:
@@ -292,7 +294,7 @@ def planner_from(args: argparse.Namespace, models: Models, **overrides: Any) -> 
                   partner_mode=getattr(args, "partner_mode", d.partner_mode),
                   partner_temperature=args.partner_temperature, common_noise=args.common_noise,
                   shifted_noise=args.shifted_noise, candidate_rtg_scales=tuple(args.candidate_rtg_scales),
-                  proposer_temperature=args.proposer_temperature)
+                  proposer_temperature=args.proposer_temperature, unlock_steps=args.unlock_steps)
     return replace(cfg, **overrides)
 
 

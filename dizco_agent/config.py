@@ -337,6 +337,10 @@ class PlannerConfig:
     # 80.0 vs 94.4 (paired -14.4 +- 4.3, n = 32); stopped there by a futility stop added to the
     # rule after the first block (docs/agent_results.md), so multi-strategy was not run.
     proposer_temperature: float = 1.0
+    # Corridor locks (dizco_agent.lock_breaker): with both players still and side by side for
+    # this many ticks, the ego steps to the free cell farthest from the partner instead of the
+    # planned action. None: never (the paper's agent acts on its plans alone).
+    unlock_steps: int | None = None
     device: str = "auto"               # "auto" picks CUDA when present
     seed: int = 0
 
@@ -360,6 +364,8 @@ class PlannerConfig:
             raise ValueError(f"candidate_rtg_scales needs num_candidates ({self.num_candidates}) scales >= 0, "
                              f"got {self.candidate_rtg_scales}")
         object.__setattr__(self, "candidate_rtg_scales", tuple(float(x) for x in self.candidate_rtg_scales))
+        if self.unlock_steps is not None and self.unlock_steps < 1:
+            raise ValueError(f"unlock_steps must be None or >= 1 ticks, got {self.unlock_steps}")
         for name in ("partner_temperature", "proposer_temperature"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")

@@ -37,6 +37,7 @@ from dizco_envs.overcooked_v0 import AGENTS
 
 from .config import PartnerMode, PlannerConfig, WorldConditioning
 from .dataset import dynamic_planes, full_planes
+from .lock_breaker import LockBreaker
 from .planning.inverse_dynamics import InverseDynamics
 from .planning.reward import PlaneReward, planner_reward
 from .planning.search import PartnerCondition, search
@@ -189,6 +190,7 @@ class DizcoPolicy(PolicyBase):
         self.oracle_partner = oracle_partner
         self.history_len = getattr(getattr(proposer, "cfg", None), "history", 4) + 1
         self.runtime = AgentRuntime(self._plan, runtime)
+        self.lock_breaker = LockBreaker(self.layout, planner.unlock_steps) if planner.unlock_steps else None
         self._plans = 0
         self.reset()
 
@@ -236,6 +238,8 @@ class DizcoPolicy(PolicyBase):
         self._partner_action = int(Action.STAY)   # the partner's last action (lookahead's guess)
         # (start tick, plan, its proposer noise or None without shifted_noise) of the last search
         self._chosen: tuple[int, np.ndarray, torch.Tensor | None] | None = None
+        if self.lock_breaker is not None:
+            self.lock_breaker.reset(seed=self.planner_cfg.seed)
         if self._background is not None:
             self._background.reset()
         elif self.partner_inference is not None:
@@ -263,6 +267,12 @@ class DizcoPolicy(PolicyBase):
         context = (state, np.stack(self._history), self._t)
         self._t += 1
         self._last_action = self.runtime.act(context)
+        if self.lock_breaker is not None:
+            # After the runtime's tick, so its queue and counters run as without the rule; the
+            # next plan starts from wherever the break took the ego.
+            unlock = self.lock_breaker.observe(state)
+            if unlock is not None:
+                self._last_action = unlock
         return self._last_action
 
     def act_batch(self, observations: np.ndarray) -> np.ndarray:

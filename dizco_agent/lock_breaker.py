@@ -1,0 +1,74 @@
+"""Breaking corridor locks: step out of the way of a partner stuck beside the ego.
+
+Why: the worst games of the DiZCo agent with partners cloned from human play are locks in the
+one-cell-wide corridors of both layouts. The partner stands on the only cell the ego's next
+task goes through and keeps walking into the ego; the ego, planning with a world model in
+which that partner is about to move, waits for the cell, and neither moves again for tens of
+steps (``python -m benchmarks.stall_trace``: 75 steps on multi-strategy's (1, 1) with the
+partner on (1, 2) below it; 159 steps on the same cells of counter circuit). The search cannot
+see its way out: every imagined future in which the partner moves scores better than stepping
+back, so it keeps choosing to wait. The data expert's yielding style (``baselines.scripted``)
+steps away from a partner that has stood beside it for a few steps when it has nothing to do,
+and that made it the better expert on both layouts.
+
+The rule here is that style's, applied to the agent's own actions: when the ego and the
+partner have both stood still (the same cell, facing and hands: a player turning to use a
+counter or picking something up is busy, not locked) for ``steps`` consecutive ticks side by side,
+the ego takes the free move that ends farthest from the partner (ties drawn from a seeded
+generator) instead of the planned action. The planner is not told: it plans from the next
+state as from any other. Which steps count as locked is read from the decoded states alone, so
+the rule works the same in both runtimes and with any partner.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from baselines.scripted_kitchen import MOVES
+from dizco_envs.overcooked.layouts import Layout
+from dizco_envs.overcooked.state import EngineState
+
+EGO, PARTNER = 0, 1
+
+
+class LockBreaker:
+    """Tracks how long both players have stood still side by side and, past ``steps`` ticks,
+    names the move that breaks the lock. One instance per seat and game (``reset`` between)."""
+
+    def __init__(self, layout: Layout, steps: int, seed: int = 0):
+        if steps < 1:
+            raise ValueError(f"a lock must last at least 1 tick, got steps={steps}")
+        self.layout, self.steps, self.seed = layout, steps, seed
+        self.reset()
+
+    def reset(self, seed: int | None = None) -> None:
+        self._rng = np.random.default_rng(self.seed if seed is None else seed)
+        self._players: tuple[int, ...] | None = None
+        self._still = 0          # consecutive ticks both players kept cell, facing and hands
+        self.breaks = 0          # moves made to break a lock in this game
+
+    def _adjacent(self, a: int, b: int) -> bool:
+        (ax, ay), (bx, by) = self.layout.xy(a), self.layout.xy(b)
+        return abs(ax - bx) + abs(ay - by) == 1
+
+    def observe(self, state: EngineState) -> int | None:
+        """The action that breaks the lock ``state`` (row 0, ego in seat 0) is in, or None: not
+        locked, or no free cell to step to."""
+        ego, partner = int(state.pos[0, EGO]), int(state.pos[0, PARTNER])
+        players = (ego, partner, *map(int, state.facing[0]), *map(int, state.held[0]))
+        self._still = self._still + 1 if players == self._players else 0
+        self._players = players
+        if self._still < self.steps or not self._adjacent(ego, partner):
+            return None
+        px, py = self.layout.xy(partner)
+        gap = {}
+        for a in MOVES:
+            nxt = int(self.layout.move_table[ego, a])
+            if nxt not in (ego, partner):
+                x, y = self.layout.xy(nxt)
+                gap[int(a)] = abs(x - px) + abs(y - py)
+        if not gap:
+            return None           # a dead end with the partner at its mouth: nothing to yield to
+        far = max(gap.values())
+        self._still = 0           # the ego moves: a lock starts counting again from here
+        self.breaks += 1
+        return int(self._rng.choice([a for a, g in gap.items() if g == far]))
