@@ -53,10 +53,12 @@ def still_runs(cells: np.ndarray, min_run: int) -> list[tuple[int, int]]:
     return runs
 
 
-def _player(name: str, layout: str, seed: int) -> Policy:
+def _player(name: str, layout: str, seed: int, unlock_steps: int | None = None) -> Policy:
+    if unlock_steps is not None and name != "dizco":
+        raise ValueError(f"--unlock-steps is a setting of the dizco player, not of {name!r}")
     if name == "dizco":
         from dizco_agent import DizcoPolicy
-        return DizcoPolicy.from_pretrained(layout, synchronous=True, seed=seed)
+        return DizcoPolicy.from_pretrained(layout, synchronous=True, seed=seed, unlock_steps=unlock_steps)
     if name == "proposer":
         from dizco_agent.planning.proposer_only import ProposerOnlyPolicy
         return ProposerOnlyPolicy.from_pretrained(layout, synchronous=True)
@@ -74,7 +76,7 @@ def play_episode(layout: str, player: Policy, partner: Policy, seed: int, steps:
 
 
 def trace(layout: str, player: str, partner: str, episodes: int, min_run: int, seed: int, steps: int,
-          agent: Policy | None = None) -> dict:
+          agent: Policy | None = None, unlock_steps: int | None = None) -> dict:
     """Every still run of ``player`` (or ``agent``, a ready policy) over ``episodes`` episodes."""
     if partner in HELD_OUT:
         raise ValueError(f"{partner!r} is held out; trace with a training partner")
@@ -82,8 +84,8 @@ def trace(layout: str, player: str, partner: str, episodes: int, min_run: int, s
         raise ValueError(f"min_run must be >= 1, got {min_run}")
     xy = load_layout(layout).xy
     out = {"layout": layout, "player": player, "partner": partner, "seed": seed, "steps": steps,
-           "min_run": min_run, "episodes": []}
-    ego = agent if agent is not None else _player(player, layout, seed)   # reseeded and reset per episode
+           "min_run": min_run, "unlock_steps": unlock_steps, "episodes": []}
+    ego = agent if agent is not None else _player(player, layout, seed, unlock_steps)   # reseeded and reset per episode
     for ep in range(episodes):
         game = play_episode(layout, ego, registry.load(partner, layout=layout, agent="player_1", seed=seed + ep + 1),
                             seed + ep, steps)
@@ -107,10 +109,13 @@ def main(argv: Sequence[str] | None = None) -> None:
     p.add_argument("--player", default="dizco", help="dizco, proposer, or a registry name")
     p.add_argument("--episodes", type=int, default=4)
     p.add_argument("--min-run", type=int, default=12, help="shortest still run listed, in steps")
+    p.add_argument("--unlock-steps", type=int, default=None, metavar="K",
+                   help="dizco only: break locks of K ticks (PlannerConfig.unlock_steps)")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     try:
-        out = trace(args.layout, args.player, args.partner, args.episodes, args.min_run, args.seed, args.steps)
+        out = trace(args.layout, args.player, args.partner, args.episodes, args.min_run, args.seed, args.steps,
+                    unlock_steps=args.unlock_steps)
     except (ValueError, KeyError) as e:
         raise SystemExit(f"error: {e}") from None
     for i, ep in enumerate(out["episodes"]):

@@ -46,3 +46,5 @@ def test_trace_refuses_held_out_partners_and_bad_runs():
         stall_trace.trace("counter_circuit", "scripted_onion_first", "bc_train", 1, 0, 0, 8)
     with pytest.raises(SystemExit, match="held out"):
         stall_trace.main(["--partner", "scripted_human_like", "--steps", "4"])
+    with pytest.raises(ValueError, match="unlock-steps is a setting of the dizco player"):
+        stall_trace.trace("counter_circuit", "scripted_onion_first", "bc_train", 1, 5, 0, 8, unlock_steps=6)
