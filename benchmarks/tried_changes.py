@@ -131,6 +131,8 @@ RECORD: tuple[Comparison, ...] = (
                _JOINT + _sr("joint_s1000"), _sr("shifted", "shifted_s1000")),
     Comparison("proposer temperature 0.5 (seeds 0.. and 1000..; futility stop after Counter Circuit)",
                _JOINT + _sr("joint_s1000"), _sr("t05", "t05_s1000")),
+    Comparison("proposer temperature 1.5 (seeds 0.. and 1000..)",
+               _JOINT + _sr("joint_s1000"), _sr("t15", "t15_s1000")),
     _realtime("re-plan as soon as a plan lands (threshold 16; wall clock, seeds 1000..; its first rule)",
               _rt("shipped_rerun_seed1000"), _rt("replan16_seed1000")),
     _realtime("two world-model sampler steps, virtual clock (seeds 2000.. and 3000..)", _RT_EVERY_TICK,

@@ -335,7 +335,8 @@ class PlannerConfig:
     # so fewer candidates take the expert's rarer random steps. 1 samples as the proposer was trained.
     # With bc_train at 0.5 (--proposer-temperature 0.5), counter circuit, seeds 0.. and 1000..:
     # 80.0 vs 94.4 (paired -14.4 +- 4.3, n = 32); stopped there by a futility stop added to the
-    # rule after the first block (docs/agent_results.md), so multi-strategy was not run.
+    # rule after the first block (docs/agent_results.md), so multi-strategy was not run. At 1.5, the
+    # same seeds: -3.1 +- 6.1 (CC), +2.5 +- 6.1 (MS), pooled -0.3 +- 4.3 (n = 64); fails its rule.
     proposer_temperature: float = 1.0
     # Corridor locks (dizco_agent.lock_breaker): with both players still and side by side for
     # this many ticks, the ego steps to the free cell farthest from the partner instead of the
