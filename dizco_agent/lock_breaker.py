@@ -12,12 +12,16 @@ steps away from a partner that has stood beside it for a few steps when it has n
 and that made it the better expert on both layouts.
 
 The rule here is that style's, applied to the agent's own actions: when the ego and the
-partner have both stood still (the same cell, facing and hands: a player turning to use a
-counter or picking something up is busy, not locked) for ``steps`` consecutive ticks side by side,
+partner have both stood still (the same cell and hands: a player picking something up or
+putting it down is busy, not locked) for ``steps`` consecutive ticks side by side,
 the ego takes the free move that ends farthest from the partner (ties drawn from a seeded
 generator) instead of the planned action. The planner is not told: it plans from the next
 state as from any other. Which steps count as locked is read from the decoded states alone, so
 the rule works the same in both runtimes and with any partner.
+
+Facing is not part of standing still. A first version counted it, and it broke no lock in 64
+games: a partner cloned from human play keeps turning while it keeps its cell (in that 75-step
+lock it faced three ways by turns), so the count never reached ``steps``.
 """
 from __future__ import annotations
 
@@ -43,7 +47,7 @@ class LockBreaker:
     def reset(self, seed: int | None = None) -> None:
         self._rng = np.random.default_rng(self.seed if seed is None else seed)
         self._players: tuple[int, ...] | None = None
-        self._still = 0          # consecutive ticks both players kept cell, facing and hands
+        self._still = 0          # consecutive ticks both players kept cell and hands
         self.breaks = 0          # moves made to break a lock in this game
 
     def _adjacent(self, a: int, b: int) -> bool:
@@ -54,7 +58,7 @@ class LockBreaker:
         """The action that breaks the lock ``state`` (row 0, ego in seat 0) is in, or None: not
         locked, or no free cell to step to."""
         ego, partner = int(state.pos[0, EGO]), int(state.pos[0, PARTNER])
-        players = (ego, partner, *map(int, state.facing[0]), *map(int, state.held[0]))
+        players = (ego, partner, *map(int, state.held[0]))
         self._still = self._still + 1 if players == self._players else 0
         self._players = players
         if self._still < self.steps or not self._adjacent(ego, partner):

@@ -42,10 +42,24 @@ def test_no_break_apart_or_while_either_player_moves():
         assert breaker.observe(side_by_side) is None
         assert breaker.observe(partner_moved) is None
     assert breaker.breaks == 0
-    turning = _state(lay, (1, 1), (1, 2))
-    for k in range(6):             # the partner stays put but turns each tick: busy, not locked
-        turning.facing[0, 1] = k % 4
-        assert breaker.observe(turning) is None
+    busy = _state(lay, (1, 1), (1, 2))
+    for k in range(6):             # the partner stays put but picks up and puts down: busy, not locked
+        busy.held[0, 1] = k % 2
+        assert breaker.observe(busy) is None
+    assert breaker.breaks == 0
+
+
+def test_a_partner_turning_on_its_cell_is_still_locked():
+    # The bc_train partner in multi-strategy's 75-step lock kept its cell and turned by turns:
+    # facing does not count, so the lock is seen and broken.
+    lay = load_layout("multi_strategy")
+    breaker = LockBreaker(lay, steps=3)
+    s = _state(lay, (1, 1), (1, 2))
+    actions = []
+    for k in range(4):
+        s.facing[0, 1] = k % 4
+        actions.append(breaker.observe(s))
+    assert actions == [None, None, None, int(Action.EAST)]
 
 
 def test_a_dead_end_with_the_partner_at_its_mouth_has_nothing_to_yield_to():
