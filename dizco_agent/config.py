@@ -340,7 +340,8 @@ class PlannerConfig:
     proposer_temperature: float = 1.0
     # Corridor locks (dizco_agent.lock_breaker): with both players still and side by side for
     # this many ticks, the ego steps to the free cell farthest from the partner instead of the
-    # planned action. None: never (the paper's agent acts on its plans alone).
+    # planned action. None: never (the paper's agent acts on its plans alone). At 6, with bc_train,
+    # seeds 0.. and 1000..: -0.6 +- 4.8 (CC), +1.9 +- 3.2 (MS), pooled +0.6 +- 2.9 (n = 64); fails its rule.
     unlock_steps: int | None = None
     device: str = "auto"               # "auto" picks CUDA when present
     seed: int = 0
