@@ -11,7 +11,8 @@ partner moved and both players' actions. A long run next to a partner that does 
 a corridor lock (the partner stands on the only access cell of what the player wants, and the
 player stands where the partner wants to go); that is how the yielding scripted styles
 (``baselines.scripted_styles``) came about. A diagnostic, not a score: the held-out partners are
-refused, as in tuning.
+refused, as in tuning. With ``--unlock-steps K`` (the dizco player only) each episode also says how
+many locks the lock breaker broke (``dizco_agent.lock_breaker``).
 """
 from __future__ import annotations
 
@@ -97,8 +98,9 @@ def trace(layout: str, player: str, partner: str, episodes: int, min_run: int, s
                          "partner_moves": int((cells[start + 1:end + 1, 1] != cells[start:end, 1]).sum()),
                          "ego_actions": "".join(ACTION_LETTERS[a] for a in acts[start:end, 0]),
                          "partner_actions": "".join(ACTION_LETTERS[a] for a in acts[start:end, 1])})
+        breaker = getattr(ego, "lock_breaker", None)      # reset with the player at the episode's start
         out["episodes"].append({"return": game["return"], "still_share": sum(r["length"] for r in runs) / steps,
-                                "runs": runs})
+                                "breaks": None if breaker is None else breaker.breaks, "runs": runs})
     out["mean_return"] = float(np.mean([e["return"] for e in out["episodes"]]))
     out["mean_still_share"] = float(np.mean([e["still_share"] for e in out["episodes"]]))
     return out
@@ -119,8 +121,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     except (ValueError, KeyError) as e:
         raise SystemExit(f"error: {e}") from None
     for i, ep in enumerate(out["episodes"]):
+        broken = "" if ep["breaks"] is None else f", {ep['breaks']} lock(s) broken"
         print(f"episode {i}: return {ep['return']:.0f}, {100 * ep['still_share']:.1f}% of steps in still runs "
-              f">= {args.min_run}")
+              f">= {args.min_run}{broken}")
         for r in ep["runs"]:
             print(f"  t {r['start']}-{r['start'] + r['length']}: ego on {r['ego_cell']}, partner {r['partner_cell']} "
                   f"-> {r['partner_cell_after']} ({r['partner_moves']} moves); ego {r['ego_actions'][:40]} "

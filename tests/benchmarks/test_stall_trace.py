@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from benchmarks import stall_trace
+from tests.agent.test_policy import _tiny_agent
 
 
 def test_still_runs_are_the_maximal_runs_of_unchanged_cells():
@@ -48,3 +49,19 @@ def test_trace_refuses_held_out_partners_and_bad_runs():
         stall_trace.main(["--partner", "scripted_human_like", "--steps", "4"])
     with pytest.raises(ValueError, match="unlock-steps is a setting of the dizco player"):
         stall_trace.trace("counter_circuit", "scripted_onion_first", "bc_train", 1, 5, 0, 8, unlock_steps=6)
+
+
+def test_trace_counts_the_locks_the_lock_breaker_broke():
+    # An untrained agent with a 2-tick lock breaker, beside bc_train in multi-strategy's corridors:
+    # the trace reports each episode's count, and replaying the first episode on a fresh copy of
+    # the agent (its search seeds run on across games) gives the same count.
+    out = stall_trace.trace("multi_strategy", "dizco", "bc_train", episodes=3, min_run=2, seed=0, steps=40,
+                            agent=_tiny_agent("multi_strategy", unlock_steps=2, plan_steps=1))
+    breaks = [ep["breaks"] for ep in out["episodes"]]
+    assert breaks[0] > 0
+    again = _tiny_agent("multi_strategy", unlock_steps=2, plan_steps=1)
+    stall_trace.play_episode("multi_strategy", again, stall_trace.registry.load("bc_train", "multi_strategy",
+                                                                                "player_1", 1), 0, 40)
+    assert again.lock_breaker.breaks == breaks[0]
+    plain = stall_trace.trace("multi_strategy", "scripted_onion_first", "bc_train", 1, 2, 0, 8)
+    assert plain["episodes"][0]["breaks"] is None
