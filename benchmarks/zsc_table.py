@@ -31,6 +31,7 @@ import numpy as np
 from tqdm import tqdm
 
 from baselines import registry
+from baselines.config_cli import module_command
 from baselines.evaluate import play_pair
 from baselines.policy import Policy
 from dizco_envs.atomic_file import atomic_write_json
@@ -231,12 +232,14 @@ def main(argv: list[str] | None = None) -> int:
     results = _run_cells([(m.name, lay, p, args.episodes, args.seed) for m, lay, p in jobs], args.workers)
     # Read the kept rows only now, so rows another run merged in meanwhile are kept too.
     rows = _kept_rows(args.json, args.episodes, args.seed, replaced) if args.merge else []
-    code = code_version()      # per row: a merged file keeps rows made by earlier code
+    # Per row, as a merged file keeps rows made by earlier runs and code.
+    code, command = code_version(), module_command("benchmarks.zsc_table", argv)
     for (m, lay, partner), res in zip(jobs, results):
         paper = _paper(m, lay) if partner == "human_proxy" else None
         result = ({"mean": None, "std": None, "episodes": 0, "shipped": False} if res is None
                   else {**res, "shipped": True})
-        rows.append({"method": m.name, "layout": lay, "partner": partner, "paper": paper, **result, "code": code})
+        rows.append({"method": m.name, "layout": lay, "partner": partner, "paper": paper, **result, "code": code,
+                     "command": command})
     print(f"seeds: method {args.seed}/{args.seed + 2}, partner {args.seed + 1}/{args.seed + 3}; "
           f"{args.episodes} episodes of 400 steps per seat (both seats reported together)")
     layouts = [lay for lay in LAYOUTS if any(r["layout"] == lay for r in rows)]

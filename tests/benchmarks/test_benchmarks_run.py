@@ -106,6 +106,8 @@ def test_zsc_table_tiny(tmp_path, capsys, monkeypatch, workers):
     assert not rows[("proposer_only", "human_proxy")]["shipped"]          # never filled in
     assert rows[("proposer_only", "human_proxy")]["paper"] == 56.8
     assert "counter_circuit" in doc["proxy"] and len(doc["seeds"]) == 4
+    assert bc["command"].startswith("python -m benchmarks.zsc_table --episodes 1 --layouts counter_circuit")
+    assert set(bc["code"]) == {"commit", "dirty"}
     assert "| bc_train |" in capsys.readouterr().out
 
 
