@@ -279,6 +279,8 @@ def add_planner(parser: argparse.ArgumentParser, partner_mode: bool = True) -> N
                         help="partner inference's posterior temperature (> 1 hedges over several partners)")
     parser.add_argument("--unlock-steps", type=int, default=d.unlock_steps, metavar="K",
                         help="step out of a lock after K ticks of both players still side by side")
+    parser.add_argument("--unlock-hold", type=int, default=d.unlock_hold, metavar="T",
+                        help="after such a step, stay aside up to T ticks while the partner keeps its cell")
 
 
 def planner_from(args: argparse.Namespace, models: Models, **overrides: Any) -> PlannerConfig:
@@ -294,7 +296,8 @@ def planner_from(args: argparse.Namespace, models: Models, **overrides: Any) -> 
                   partner_mode=getattr(args, "partner_mode", d.partner_mode),
                   partner_temperature=args.partner_temperature, common_noise=args.common_noise,
                   shifted_noise=args.shifted_noise, candidate_rtg_scales=tuple(args.candidate_rtg_scales),
-                  proposer_temperature=args.proposer_temperature, unlock_steps=args.unlock_steps)
+                  proposer_temperature=args.proposer_temperature, unlock_steps=args.unlock_steps,
+                  unlock_hold=args.unlock_hold)
     return replace(cfg, **overrides)
 
 

@@ -343,6 +343,7 @@ class PlannerConfig:
     # planned action. None: never (the paper's agent acts on its plans alone). At 6, with bc_train,
     # seeds 0.. and 1000..: -0.6 +- 4.8 (CC), +1.9 +- 3.2 (MS), pooled +0.6 +- 2.9 (n = 64); fails its rule.
     unlock_steps: int | None = None
+    unlock_hold: int = 0               # ticks to stay aside after a break while the partner keeps its cell
     device: str = "auto"               # "auto" picks CUDA when present
     seed: int = 0
 
@@ -368,6 +369,8 @@ class PlannerConfig:
         object.__setattr__(self, "candidate_rtg_scales", tuple(float(x) for x in self.candidate_rtg_scales))
         if self.unlock_steps is not None and self.unlock_steps < 1:
             raise ValueError(f"unlock_steps must be None or >= 1 ticks, got {self.unlock_steps}")
+        if self.unlock_hold < 0:
+            raise ValueError(f"unlock_hold must be >= 0 ticks, got {self.unlock_hold}")
         for name in ("partner_temperature", "proposer_temperature"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")

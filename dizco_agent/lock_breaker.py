@@ -22,12 +22,18 @@ the rule works the same in both runtimes and with any partner.
 Facing is not part of standing still. A first version counted it, and it broke no lock in 64
 games: a partner cloned from human play keeps turning while it keeps its cell (in that 75-step
 lock it faced three ways by turns), so the count never reached ``steps``.
+
+``hold`` ticks (0: none) after a break the ego stays on the cell it stepped to while the partner
+keeps its cell. Why: without it the ego, stepping aside, walks straight back on the next tick
+(its next plan is the one it had), and the partner never gets through. As soon as the partner
+moves, the plans take over again.
 """
 from __future__ import annotations
 
 import numpy as np
 
 from baselines.scripted_kitchen import MOVES
+from dizco_envs.overcooked.constants import Action
 from dizco_envs.overcooked.layouts import Layout
 from dizco_envs.overcooked.state import EngineState
 
@@ -38,10 +44,12 @@ class LockBreaker:
     """Tracks how long both players have stood still side by side and, past ``steps`` ticks,
     names the move that breaks the lock. One instance per seat and game (``reset`` between)."""
 
-    def __init__(self, layout: Layout, steps: int, seed: int = 0):
+    def __init__(self, layout: Layout, steps: int, seed: int = 0, hold: int = 0):
         if steps < 1:
             raise ValueError(f"a lock must last at least 1 tick, got steps={steps}")
-        self.layout, self.steps, self.seed = layout, steps, seed
+        if hold < 0:
+            raise ValueError(f"hold must be >= 0 ticks, got {hold}")
+        self.layout, self.steps, self.seed, self.hold = layout, steps, seed, hold
         self.reset()
 
     def reset(self, seed: int | None = None) -> None:
@@ -49,6 +57,8 @@ class LockBreaker:
         self._players: tuple[int, ...] | None = None
         self._still = 0          # consecutive ticks both players kept cell and hands
         self.breaks = 0          # moves made to break a lock in this game
+        self._holding = 0        # ticks left to stay aside after a break
+        self._held_partner = -1  # the partner's cell when the break was made
 
     def _adjacent(self, a: int, b: int) -> bool:
         (ax, ay), (bx, by) = self.layout.xy(a), self.layout.xy(b)
@@ -58,6 +68,12 @@ class LockBreaker:
         """The action that breaks the lock ``state`` (row 0, ego in seat 0) is in, or None: not
         locked, or no free cell to step to."""
         ego, partner = int(state.pos[0, EGO]), int(state.pos[0, PARTNER])
+        if self._holding > 0:
+            self._holding -= 1
+            if partner == self._held_partner:
+                self._players = None          # standing aside is not a lock of its own
+                return int(Action.STAY)
+            self._holding = 0                 # the partner moved on: back to the plans
         players = (ego, partner, *map(int, state.held[0]))
         self._still = self._still + 1 if players == self._players else 0
         self._players = players
@@ -75,4 +91,5 @@ class LockBreaker:
         far = max(gap.values())
         self._still = 0           # the ego moves: a lock starts counting again from here
         self.breaks += 1
+        self._holding, self._held_partner = self.hold, partner
         return int(self._rng.choice([a for a, g in gap.items() if g == far]))

@@ -190,7 +190,8 @@ class DizcoPolicy(PolicyBase):
         self.oracle_partner = oracle_partner
         self.history_len = getattr(getattr(proposer, "cfg", None), "history", 4) + 1
         self.runtime = AgentRuntime(self._plan, runtime)
-        self.lock_breaker = LockBreaker(self.layout, planner.unlock_steps) if planner.unlock_steps else None
+        self.lock_breaker = (LockBreaker(self.layout, planner.unlock_steps, hold=planner.unlock_hold)
+                             if planner.unlock_steps else None)
         self._plans = 0
         self.reset()
 

@@ -86,11 +86,30 @@ def test_ties_are_drawn_from_the_seed():
     assert again.observe(s) == breaks[3]      # the same seed, the same choice
 
 
+def test_a_hold_keeps_the_ego_aside_until_the_partner_moves():
+    lay = load_layout("multi_strategy")
+    breaker = LockBreaker(lay, steps=1, hold=3)
+    locked = _state(lay, (1, 1), (1, 2))
+    assert breaker.observe(locked) is None and breaker.observe(locked) == int(Action.EAST)
+    aside = _state(lay, (2, 1), (1, 2))                       # the ego stepped east, the partner stayed
+    assert [breaker.observe(aside) for _ in range(3)] == [int(Action.STAY)] * 3
+    assert breaker.observe(aside) is None                     # the hold is over: the plans again
+    # The partner moving on ends the hold at once.
+    breaker = LockBreaker(lay, steps=1, hold=3)
+    breaker.observe(locked), breaker.observe(locked)
+    assert breaker.observe(_state(lay, (2, 1), (1, 1))) is None
+    assert LockBreaker(lay, steps=1).hold == 0                # no hold unless asked
+
+
 def test_bad_steps_are_refused():
     with pytest.raises(ValueError, match="at least 1 tick"):
         LockBreaker(load_layout("multi_strategy"), steps=0)
     with pytest.raises(ValueError, match="unlock_steps"):
         PlannerConfig(unlock_steps=0)
+    with pytest.raises(ValueError, match="hold"):
+        LockBreaker(load_layout("multi_strategy"), steps=1, hold=-1)
+    with pytest.raises(ValueError, match="unlock_hold"):
+        PlannerConfig(unlock_steps=6, unlock_hold=-1)
 
 
 @pytest.mark.parametrize("unlock_steps", [None, 3])
