@@ -137,6 +137,8 @@ RECORD: tuple[Comparison, ...] = (
                _JOINT + _sr("joint_s1000"), _sr("u6", "u6_s1000")),
     Comparison("lock breaker, K = 6, cell and hands still (seeds 0.. and 1000..)",
                _JOINT + _sr("joint_s1000"), _sr("u6c", "u6c_s1000")),
+    Comparison("lock breaker, K = 6, then aside up to 4 ticks (seeds 0.. and 1000..)",
+               _JOINT + _sr("joint_s1000"), _sr("u6h4", "u6h4_s1000")),
     _realtime("re-plan as soon as a plan lands (threshold 16; wall clock, seeds 1000..; its first rule)",
               _rt("shipped_rerun_seed1000"), _rt("replan16_seed1000")),
     _realtime("two world-model sampler steps, virtual clock (seeds 2000.. and 3000..)", _RT_EVERY_TICK,

@@ -342,6 +342,7 @@ class PlannerConfig:
     # this many ticks, the ego steps to the free cell farthest from the partner instead of the
     # planned action. None: never (the paper's agent acts on its plans alone). At 6, with bc_train,
     # seeds 0.. and 1000..: -0.6 +- 4.8 (CC), +1.9 +- 3.2 (MS), pooled +0.6 +- 2.9 (n = 64); fails its rule.
+    # With unlock_hold 4: +0.0 +- 5.2 (CC), +3.8 +- 3.4 (MS), pooled +1.9 +- 3.1; fails too.
     unlock_steps: int | None = None
     unlock_hold: int = 0               # ticks to stay aside after a break while the partner keeps its cell
     device: str = "auto"               # "auto" picks CUDA when present
