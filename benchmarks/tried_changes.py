@@ -79,6 +79,14 @@ def _realtime(label: str, baseline: tuple[str, ...], candidate: tuple[str, ...],
 # with grounded scoring (``grounded``), then every step (``replan1``), then with the joined
 # conditions (``joint``, the shipped default; ``joint_s1000`` is it on seeds 1000..).
 _OLD, _REPLAN1, _JOINT = _sr("grounded"), _sr("replan1"), _sr("joint")
+
+
+def _both_seed_sets(label: str, stem: str, note: str = "") -> Comparison:
+    """A candidate run on the default's two seed sets (``stem`` on seeds 0.., ``stem_s1000`` on 1000..)."""
+    return Comparison(f"{label} (seeds 0.. and 1000..{'; ' + note if note else ''})", _JOINT + _sr("joint_s1000"),
+                      _sr(stem, f"{stem}_s1000"))
+
+
 # The real-time default of its day: a plan every 2 ticks (``_RT``, seeds 0..), then a plan every tick
 # (``_RT_EVERY_TICK``, the shipped one, on the virtual clock's seeds 2000.. and 3000..).
 _RT, _RT_EVERY_TICK = _rt(""), _rt("virtual1_replan16_seed2000", "virtual1_replan16_seed3000")
@@ -127,18 +135,12 @@ RECORD: tuple[Comparison, ...] = (
     Comparison("the proposer's DAgger fine-tune: 20000 steps instead of 8000", _JOINT, _sr("proposer20k")),
     Comparison("the proposer's DAgger fine-tune: 4000 steps", _JOINT, _sr("proposer4k")),
     Comparison("the paper's offline search budget (I = 10, J = 5)", _JOINT, _sr("i10_j5")),
-    Comparison("proposer noise carried into the next search (seeds 0.. and 1000..)",
-               _JOINT + _sr("joint_s1000"), _sr("shifted", "shifted_s1000")),
-    Comparison("proposer temperature 0.5 (seeds 0.. and 1000..; futility stop after Counter Circuit)",
-               _JOINT + _sr("joint_s1000"), _sr("t05", "t05_s1000")),
-    Comparison("proposer temperature 1.5 (seeds 0.. and 1000..)",
-               _JOINT + _sr("joint_s1000"), _sr("t15", "t15_s1000")),
-    Comparison("lock breaker, K = 6, facing counted (broke no lock; seeds 0.. and 1000..)",
-               _JOINT + _sr("joint_s1000"), _sr("u6", "u6_s1000")),
-    Comparison("lock breaker, K = 6, cell and hands still (seeds 0.. and 1000..)",
-               _JOINT + _sr("joint_s1000"), _sr("u6c", "u6c_s1000")),
-    Comparison("lock breaker, K = 6, then aside up to 4 ticks (seeds 0.. and 1000..)",
-               _JOINT + _sr("joint_s1000"), _sr("u6h4", "u6h4_s1000")),
+    _both_seed_sets("proposer noise carried into the next search", "shifted"),
+    _both_seed_sets("proposer temperature 0.5", "t05", "futility stop after Counter Circuit"),
+    _both_seed_sets("proposer temperature 1.5", "t15"),
+    _both_seed_sets("lock breaker, K = 6, facing counted", "u6", "broke no lock"),
+    _both_seed_sets("lock breaker, K = 6, cell and hands still", "u6c"),
+    _both_seed_sets("lock breaker, K = 6, then aside up to 4 ticks", "u6h4"),
     _realtime("re-plan as soon as a plan lands (threshold 16; wall clock, seeds 1000..; its first rule)",
               _rt("shipped_rerun_seed1000"), _rt("replan16_seed1000")),
     _realtime("two world-model sampler steps, virtual clock (seeds 2000.. and 3000..)", _RT_EVERY_TICK,
