@@ -31,7 +31,7 @@ from dizco_envs.overcooked.constants import MAX_INGREDIENTS, NUM_ACTIONS, Action
 from dizco_envs.overcooked.decode import decode_lossless
 from dizco_envs.overcooked.layouts import Layout, load_layout
 from dizco_envs.overcooked.lossless import NUM_CHANNELS
-from dizco_envs.overcooked.navigation import UNREACHABLE
+from dizco_envs.overcooked.navigation import UNREACHABLE, moves_away
 from dizco_envs.overcooked.observations import ObsType
 from dizco_envs.overcooked.state import EngineState
 
@@ -227,13 +227,8 @@ class ScriptedPolicy(PolicyBase):
         cell, other = int(s.pos[b, EGO]), int(s.pos[b, PARTNER])
         if self._memory.partner_still[b] < YIELD_STEPS or other not in lay.move_table[cell, list(MOVES)]:
             return STAY
-        ox, oy = lay.xy(other)
-        gap = {int(a): abs(lay.xy(n)[0] - ox) + abs(lay.xy(n)[1] - oy)
-               for a in MOVES if (n := int(lay.move_table[cell, a])) not in (cell, other)}
-        if not gap:
-            return STAY
-        far = max(gap.values())
-        return int(self._rng.choice([a for a, g in gap.items() if g == far]))
+        away = moves_away(lay, cell, other)
+        return int(self._rng.choice(away)) if away else STAY
 
     def _step_aside(self, s: EngineState, b: int) -> int:
         """A random free move, or waiting: breaks collisions and blocked corridors."""

@@ -32,9 +32,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from baselines.scripted_kitchen import MOVES
 from dizco_envs.overcooked.constants import Action
 from dizco_envs.overcooked.layouts import Layout
+from dizco_envs.overcooked.navigation import moves_away
 from dizco_envs.overcooked.state import EngineState
 
 EGO, PARTNER = 0, 1
@@ -79,17 +79,10 @@ class LockBreaker:
         self._players = players
         if self._still < self.steps or not self._adjacent(ego, partner):
             return None
-        px, py = self.layout.xy(partner)
-        gap = {}
-        for a in MOVES:
-            nxt = int(self.layout.move_table[ego, a])
-            if nxt not in (ego, partner):
-                x, y = self.layout.xy(nxt)
-                gap[int(a)] = abs(x - px) + abs(y - py)
-        if not gap:
+        away = moves_away(self.layout, ego, partner)
+        if not away:
             return None           # a dead end with the partner at its mouth: nothing to yield to
-        far = max(gap.values())
         self._still = 0           # the ego moves: a lock starts counting again from here
         self.breaks += 1
         self._holding, self._held_partner = self.hold, partner
-        return int(self._rng.choice([a for a, g in gap.items() if g == far]))
+        return int(self._rng.choice(away))

@@ -85,3 +85,18 @@ def next_action(layout: Layout, cell: int, facing: int, target: int) -> int:
     if layout.facing_cell[cell, facing] == target and layout.terrain[cell] == Terrain.FLOOR:
         return int(Action.INTERACT)
     return int(approach_table(layout)[0][cell, target])
+
+
+def moves_away(layout: Layout, cell: int, other: int) -> list[int]:
+    """The moves from ``cell`` that end on a free cell (not ``cell`` itself, not ``other``'s) farthest,
+    in grid steps, from ``other``: how a player steps out of its partner's way. In NORTH, SOUTH,
+    EAST, WEST order, so a seeded choice among them is reproducible; empty when no move is free."""
+    ox, oy = layout.xy(other)
+    gap = {}
+    for a in (Action.NORTH, Action.SOUTH, Action.EAST, Action.WEST):
+        nxt = int(layout.move_table[cell, a])
+        if nxt not in (cell, other):
+            x, y = layout.xy(nxt)
+            gap[int(a)] = abs(x - ox) + abs(y - oy)
+    far = max(gap.values(), default=None)
+    return [a for a, g in gap.items() if g == far]
