@@ -50,11 +50,6 @@ from .dataset import format_summary, generate
 from .policy import CHECKPOINTS
 
 
-# The learner re-plans every 2 steps: the shipped DAgger data were made so when that was the
-# planner's default (PlannerConfig.plan_steps is 1 since); pinned so the data command reproduces them.
-LEARNER_PLANNER = PlannerConfig(plan_steps=2)
-
-
 @dataclass(frozen=True)
 class DaggerConfig:
     layout: str = "counter_circuit"
@@ -67,9 +62,19 @@ class DaggerConfig:
     learner_max_steps: int = 96        # ... long enough to drift into its own mistakes
     expert_steps: int = 32             # then the expert plays H steps (its recoveries are data too)
     label_every_step: bool = True      # the expert labels the learner's states too (see above)
+    # The learner re-plans every this many steps. 2: the shipped DAgger data were made so when that
+    # was the planner's default (PlannerConfig.plan_steps is 1 since), so their command reproduces
+    # them; 1 plays the learner as the shipped proposer alone and DiZCo now play.
+    learner_plan_steps: int = 2
 
     def learner_path(self) -> Path:
         return Path(self.learner) if self.learner else CHECKPOINTS / self.layout / "proposer"
+
+    def learner_planner(self) -> PlannerConfig:
+        """The planner settings the learner samples with (``learner_plan_steps``, else the defaults)."""
+        if self.learner_plan_steps < 1:
+            raise ValueError(f"learner_plan_steps must be >= 1, got {self.learner_plan_steps}")
+        return PlannerConfig(plan_steps=self.learner_plan_steps)
 
 
 class ProposerLearner:
@@ -80,13 +85,14 @@ class ProposerLearner:
     elsewhere the expert's.
     """
 
-    def __init__(self, model, cfg: DaggerConfig, planner: PlannerConfig = LEARNER_PLANNER):
+    def __init__(self, model, cfg: DaggerConfig, planner: PlannerConfig | None = None):
         if not 1 <= cfg.learner_min_steps <= cfg.learner_max_steps:
             raise ValueError(f"learner steps must satisfy 1 <= min <= max, got "
                              f"{cfg.learner_min_steps}..{cfg.learner_max_steps}")
         if cfg.expert_steps < 1:
             raise ValueError(f"expert_steps must be >= 1, got {cfg.expert_steps}")
-        self.model, self.cfg, self.planner = model, cfg, planner
+        self.model, self.cfg = model, cfg
+        self.planner = planner if planner is not None else cfg.learner_planner()
         self.labels_every_step = cfg.label_every_step
         self.history_len = int(model.cfg.history) + 1
 
@@ -149,7 +155,7 @@ def _check_dagger_config(folder: Path, doc: dict) -> None:
 
 
 def generate_dagger(cfg: DaggerConfig, out: str | Path, partners=None, progress: bool = True,
-                    planner: PlannerConfig = LEARNER_PLANNER) -> dict:
+                    planner: PlannerConfig | None = None) -> dict:
     """Write the DAgger shards of every training partner into ``out``; returns the summary."""
     from .train import load_model
     stem = cfg.learner_path()

@@ -83,6 +83,18 @@ def test_learner_keeps_replanning_every_two_steps_whatever_the_planner_default()
     assert kept.size and all(len(learner.queue[row]) == 1 for row in kept)   # 2 planned, 1 played
 
 
+def test_learner_plan_steps_sets_how_often_the_learner_replans():
+    learner = ProposerLearner(CountingModel(), DaggerConfig(learner_min_steps=40, learner_max_steps=40,
+                                                            learner_plan_steps=1))
+    assert learner.describe()["plan_steps"] == 1
+    learner.begin(16, seed=0)
+    _, played = learner.step(np.zeros((16, 8, 5, 26), np.float32))
+    kept = np.flatnonzero(played & learner.learner_turn)
+    assert kept.size and all(len(learner.queue[row]) == 0 for row in kept)   # 1 planned, 1 played
+    with pytest.raises(ValueError, match="learner_plan_steps"):
+        ProposerLearner(CountingModel(), DaggerConfig(learner_plan_steps=0))
+
+
 def test_weighted_loss_counts_only_labelled_steps():
     edm, x0 = EDM(0.5), torch.randn(3, 32, 6)
     def net(x, c, cond):  # per step: no step sees another
