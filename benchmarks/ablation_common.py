@@ -71,12 +71,16 @@ def tiny_num_partners(layout: str) -> int:
 
 
 def load_models(layout: str, tiny: bool, device: str = "auto",
-                need: Sequence[str] = ("world_model", "proposer")) -> Models:
-    """The shipped models, or tiny untrained ones; exits naming the training command if missing."""
+                need: Sequence[str] = ("world_model", "proposer"), proposer: str | Path | None = None) -> Models:
+    """The shipped models, or tiny untrained ones; exits naming the training command if missing.
+    ``proposer``: an exported proposer's file stem to play instead of the shipped one (a candidate
+    under test; the command it records goes into ``commands``, so its JSON tells it apart)."""
     from dizco_agent.models.proposer import ActionProposer
     from dizco_agent.models.value import ValueModel
     from dizco_agent.models.world_model import WorldModel
     dev = str(pick_device(device))
+    if tiny and proposer is not None:
+        raise SystemExit("error: --proposer names a trained proposer; it cannot go with --untrained-tiny")
     if tiny:
         torch.manual_seed(0)
         world = WorldModel(WorldModelConfig(layout=layout, num_partners=tiny_num_partners(layout), hidden_channels=16,
@@ -94,6 +98,13 @@ def load_models(layout: str, tiny: bool, device: str = "auto",
     for kind in ("world_model", "proposer"):
         if kind not in need:
             loaded[kind] = None
+            continue
+        if kind == "proposer" and proposer is not None:
+            stem = Path(proposer)
+            if not stem.with_suffix(".json").exists():
+                raise SystemExit(f"error: --proposer {proposer}: no exported proposer there ({stem.name}.json missing)")
+            loaded[kind], meta = load_model(stem, kind=kind, layout=layout, device=dev)
+            commands[kind] = meta.get("command")
             continue
         if not (folder / f"{kind}.json").exists():
             raise SystemExit(f"error: the DiZCo {kind} for layout {layout!r} is not shipped "
@@ -241,6 +252,9 @@ def add_common(parser: argparse.ArgumentParser, episodes: int | None, partners: 
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     parser.add_argument("--untrained-tiny", action="store_true",
                         help="tiny freshly initialised models instead of the shipped ones (smoke tests only)")
+    parser.add_argument("--proposer", metavar="STEM",
+                        help="an exported proposer's file stem to play instead of the shipped one (a candidate "
+                             "under test; the command it was trained with is recorded in the JSON)")
     if partners is not None:
         parser.add_argument("--partners", nargs="+", default=list(partners), help="evaluation partners")
 

@@ -125,7 +125,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(argv)
     cmd = COMMANDS[args.command]
     torch.set_num_threads(args.threads)
-    models = load_models(args.layout, args.untrained_tiny, args.device, cmd.needs)
+    models = load_models(args.layout, args.untrained_tiny, args.device, cmd.needs, args.proposer)
     json_path, png_path = output_paths(args.command, args)
     start = time.perf_counter()
     result = header(args.command, args, models, argv)

@@ -279,6 +279,20 @@ def test_shipped_models_record_the_commands_of_their_checkpoints():
     assert "commands" not in ablation_common.load_models("counter_circuit", tiny=True).info()
 
 
+def test_a_candidate_proposer_takes_the_shipped_ones_place_and_is_recorded(tmp_path):
+    import json
+    stem = ablation_common.CHECKPOINTS / "counter_circuit" / "proposer_round0"
+    models = ablation_common.load_models("counter_circuit", tiny=False, device="cpu", need=("proposer",),
+                                         proposer=stem)
+    assert models.info()["commands"]["proposer"] == json.loads(stem.with_suffix(".json").read_text())["command"]
+    assert models.info()["commands"]["proposer"] != json.loads(
+        (stem.parent / "proposer.json").read_text())["command"]
+    with pytest.raises(SystemExit, match="no exported proposer there"):
+        ablation_common.load_models("counter_circuit", tiny=False, need=("proposer",), proposer=tmp_path / "nope")
+    with pytest.raises(SystemExit, match="cannot go with --untrained-tiny"):
+        ablation_common.load_models("counter_circuit", tiny=True, proposer=stem)
+
+
 def test_proposer_only_policy_replans_every_plan_steps(tmp_path):
     from dizco_agent.planning.proposer_only import ProposerOnlyPolicy
     from dizco_envs import overcooked_v0
