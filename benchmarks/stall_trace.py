@@ -12,7 +12,8 @@ a corridor lock (the partner stands on the only access cell of what the player w
 player stands where the partner wants to go); that is how the yielding scripted styles
 (``baselines.scripted_styles``) came about. A diagnostic, not a score: the held-out partners are
 refused, as in tuning. With ``--unlock-steps K`` (the dizco player only) each episode also says how
-many locks the lock breaker broke (``dizco_agent.lock_breaker``).
+many locks the lock breaker broke (``dizco_agent.lock_breaker``); ``--unlock-hold T`` adds its hold
+(``PlannerConfig.unlock_hold``).
 """
 from __future__ import annotations
 
@@ -54,12 +55,14 @@ def still_runs(cells: np.ndarray, min_run: int) -> list[tuple[int, int]]:
     return runs
 
 
-def _player(name: str, layout: str, seed: int, unlock_steps: int | None = None) -> Policy:
-    if unlock_steps is not None and name != "dizco":
-        raise ValueError(f"--unlock-steps is a setting of the dizco player, not of {name!r}")
+def _player(name: str, layout: str, seed: int, unlock_steps: int | None = None, unlock_hold: int = 0) -> Policy:
+    for flag, value in (("--unlock-steps", unlock_steps), ("--unlock-hold", unlock_hold or None)):
+        if value is not None and name != "dizco":
+            raise ValueError(f"{flag} is a setting of the dizco player, not of {name!r}")
     if name == "dizco":
         from dizco_agent import DizcoPolicy
-        return DizcoPolicy.from_pretrained(layout, synchronous=True, seed=seed, unlock_steps=unlock_steps)
+        return DizcoPolicy.from_pretrained(layout, synchronous=True, seed=seed, unlock_steps=unlock_steps,
+                                           unlock_hold=unlock_hold)
     if name == "proposer":
         from dizco_agent.planning.proposer_only import ProposerOnlyPolicy
         return ProposerOnlyPolicy.from_pretrained(layout, synchronous=True)
@@ -77,7 +80,7 @@ def play_episode(layout: str, player: Policy, partner: Policy, seed: int, steps:
 
 
 def trace(layout: str, player: str, partner: str, episodes: int, min_run: int, seed: int, steps: int,
-          agent: Policy | None = None, unlock_steps: int | None = None) -> dict:
+          agent: Policy | None = None, unlock_steps: int | None = None, unlock_hold: int = 0) -> dict:
     """Every still run of ``player`` (or ``agent``, a ready policy) over ``episodes`` episodes."""
     if partner in HELD_OUT:
         raise ValueError(f"{partner!r} is held out; trace with a training partner")
@@ -85,8 +88,9 @@ def trace(layout: str, player: str, partner: str, episodes: int, min_run: int, s
         raise ValueError(f"min_run must be >= 1, got {min_run}")
     xy = load_layout(layout).xy
     out = {"layout": layout, "player": player, "partner": partner, "seed": seed, "steps": steps,
-           "min_run": min_run, "unlock_steps": unlock_steps, "episodes": []}
-    ego = agent if agent is not None else _player(player, layout, seed, unlock_steps)   # reseeded and reset per episode
+           "min_run": min_run, "unlock_steps": unlock_steps, "unlock_hold": unlock_hold, "episodes": []}
+    # reseeded and reset per episode
+    ego = agent if agent is not None else _player(player, layout, seed, unlock_steps, unlock_hold)
     for ep in range(episodes):
         game = play_episode(layout, ego, registry.load(partner, layout=layout, agent="player_1", seed=seed + ep + 1),
                             seed + ep, steps)
@@ -113,11 +117,13 @@ def main(argv: Sequence[str] | None = None) -> None:
     p.add_argument("--min-run", type=int, default=12, help="shortest still run listed, in steps")
     p.add_argument("--unlock-steps", type=int, default=None, metavar="K",
                    help="dizco only: break locks of K ticks (PlannerConfig.unlock_steps)")
+    p.add_argument("--unlock-hold", type=int, default=0, metavar="T",
+                   help="dizco only: after a break, stay aside up to T ticks (PlannerConfig.unlock_hold)")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     try:
         out = trace(args.layout, args.player, args.partner, args.episodes, args.min_run, args.seed, args.steps,
-                    unlock_steps=args.unlock_steps)
+                    unlock_steps=args.unlock_steps, unlock_hold=args.unlock_hold)
     except (ValueError, KeyError) as e:
         raise SystemExit(f"error: {e}") from None
     for i, ep in enumerate(out["episodes"]):

@@ -49,6 +49,14 @@ def test_trace_refuses_held_out_partners_and_bad_runs():
         stall_trace.main(["--partner", "scripted_human_like", "--steps", "4"])
     with pytest.raises(ValueError, match="unlock-steps is a setting of the dizco player"):
         stall_trace.trace("counter_circuit", "scripted_onion_first", "bc_train", 1, 5, 0, 8, unlock_steps=6)
+    with pytest.raises(ValueError, match="unlock-hold is a setting of the dizco player"):
+        stall_trace.trace("counter_circuit", "proposer", "bc_train", 1, 5, 0, 8, unlock_hold=4)
+
+
+def test_the_dizco_player_gets_the_lock_breakers_steps_and_hold():
+    agent = stall_trace._player("dizco", "counter_circuit", 0, unlock_steps=6, unlock_hold=4)
+    assert (agent.planner_cfg.unlock_steps, agent.planner_cfg.unlock_hold) == (6, 4)
+    assert stall_trace._player("dizco", "counter_circuit", 0).planner_cfg.unlock_hold == 0
 
 
 def test_trace_counts_the_locks_the_lock_breaker_broke():
