@@ -296,17 +296,10 @@ class PlannerConfig:
     # (grounded_value4) 90.0 / 82.5; so off (the opt-in zsc row dizco_value has k = 8).
     value_steps: int | None = None
     sampler: SamplerConfig = field(default_factory=SamplerConfig)
-    # The world model's sampler steps (None: sampler.steps, the proposer's), in both runtimes. The
-    # world model samples as a one-shot regressor: on the held-out windows of its data one step is
-    # as accurate as four (world-model ablation --sampler-steps: mismatching cells at step 1 3.73
-    # vs 3.66 on counter circuit, 4.29 vs 4.39 on multi-strategy; at step 32 12.05 vs 11.75 and
-    # 10.08 vs 10.03; a replaced first action followed 36.3% vs 35.0% and 20.0% vs 19.1%), for a
-    # quarter of its denoiser calls (latency benchmark, a real-time plan with a partner condition:
-    # 202 -> 135 ms median on counter circuit, 142 -> 120 on multi-strategy). But with bc_train
-    # (search-rule ablation --world-sampler-steps 1, n = 16, the default's seeds): counter circuit
-    # 96.2 vs 93.8 (paired +2.5 +- 2.5), multi-strategy 76.2 vs 91.2 (-15.0 +- 7.6). It was to
-    # enter the real-time agent if within one paired standard error on both layouts (and then
-    # better in real time), offline if above on both: neither.
+    # The world model's sampler steps (None: sampler.steps, the proposer's), in both runtimes. One
+    # step is as accurate as four on held-out windows for a quarter of the denoiser calls, but with
+    # bc_train (--world-sampler-steps 1, n = 16): counter circuit +2.5 +- 2.5, multi-strategy
+    # -15.0 +- 7.6; not within its rule on both layouts (figures: docs/agent_results.md).
     world_sampler_steps: int | None = None
     # Common random numbers in the world model: simulation j of every candidate starts from the
     # same noise (and partner id), so the I x J returns compare candidates under the same imagined
