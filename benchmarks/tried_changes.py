@@ -141,6 +141,7 @@ RECORD: tuple[Comparison, ...] = (
     _both_seed_sets("lock breaker, K = 6, facing counted", "u6", "broke no lock"),
     _both_seed_sets("lock breaker, K = 6, cell and hands still", "u6c"),
     _both_seed_sets("lock breaker, K = 6, then aside up to 4 ticks", "u6h4"),
+    _both_seed_sets("the proposer's DAgger labels from a learner re-planning every step", "dp1"),
     _realtime("re-plan as soon as a plan lands (threshold 16; wall clock, seeds 1000..; its first rule)",
               _rt("shipped_rerun_seed1000"), _rt("replan16_seed1000")),
     _realtime("two world-model sampler steps, virtual clock (seeds 2000.. and 3000..)", _RT_EVERY_TICK,
