@@ -31,7 +31,7 @@ from dizco_envs.overcooked.constants import Action
 from dizco_envs.overcooked.layouts import load_layout
 from dizco_envs.overcooked.state import EngineState
 
-from .diagnostic_args import diagnostic_parser
+from .diagnostic_args import diagnostic_parser, load_player
 
 ACTION_LETTERS = "NSEW.I"      # Action order: north, south, east, west, stay, interact
 assert len(ACTION_LETTERS) == len(Action)
@@ -55,20 +55,6 @@ def still_runs(cells: np.ndarray, min_run: int) -> list[tuple[int, int]]:
     return runs
 
 
-def _player(name: str, layout: str, seed: int, unlock_steps: int | None = None, unlock_hold: int = 0) -> Policy:
-    for flag, value in (("--unlock-steps", unlock_steps), ("--unlock-hold", unlock_hold or None)):
-        if value is not None and name != "dizco":
-            raise ValueError(f"{flag} is a setting of the dizco player, not of {name!r}")
-    if name == "dizco":
-        from dizco_agent import DizcoPolicy
-        return DizcoPolicy.from_pretrained(layout, synchronous=True, seed=seed, unlock_steps=unlock_steps,
-                                           unlock_hold=unlock_hold)
-    if name == "proposer":
-        from dizco_agent.planning.proposer_only import ProposerOnlyPolicy
-        return ProposerOnlyPolicy.from_pretrained(layout, synchronous=True)
-    return registry.load(name, layout=layout, seed=seed)
-
-
 def play_episode(layout: str, player: Policy, partner: Policy, seed: int, steps: int) -> dict:
     """One episode, ``player`` in seat 0: its return, both players' cells (T + 1, 2) and actions (T, 2)."""
     cells, actions, total = [EngineState.initial(load_layout(layout)).pos[0]], [], 0.0
@@ -90,7 +76,8 @@ def trace(layout: str, player: str, partner: str, episodes: int, min_run: int, s
     out = {"layout": layout, "player": player, "partner": partner, "seed": seed, "steps": steps,
            "min_run": min_run, "unlock_steps": unlock_steps, "unlock_hold": unlock_hold, "episodes": []}
     # reseeded and reset per episode
-    ego = agent if agent is not None else _player(player, layout, seed, unlock_steps, unlock_hold)
+    ego = agent if agent is not None else load_player(player, layout, seed, unlock_steps=unlock_steps,
+                                                      unlock_hold=unlock_hold)
     for ep in range(episodes):
         game = play_episode(layout, ego, registry.load(partner, layout=layout, agent="player_1", seed=seed + ep + 1),
                             seed + ep, steps)

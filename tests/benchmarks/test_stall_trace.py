@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from benchmarks import stall_trace
+from benchmarks.diagnostic_args import load_player
 from tests.agent.test_policy import _tiny_agent
 
 
@@ -28,7 +29,7 @@ def test_trace_lists_runs_that_match_the_played_cells():
             assert r["length"] >= 3 and len(r["ego_actions"]) == r["length"] == len(r["partner_actions"])
             assert 0 <= r["partner_moves"] <= r["length"]
     # the same episode replayed: the listed runs are exactly the still runs of its cells
-    player = stall_trace._player("scripted_counter_passer", "counter_circuit", 0)
+    player = load_player("scripted_counter_passer", "counter_circuit", 0)
     partner = stall_trace.registry.load("scripted_lazy", "counter_circuit", "player_1", 1)
     game = stall_trace.play_episode("counter_circuit", player, partner, 0, 80)
     cells = game["cells"]
@@ -54,9 +55,9 @@ def test_trace_refuses_held_out_partners_and_bad_runs():
 
 
 def test_the_dizco_player_gets_the_lock_breakers_steps_and_hold():
-    agent = stall_trace._player("dizco", "counter_circuit", 0, unlock_steps=6, unlock_hold=4)
+    agent = load_player("dizco", "counter_circuit", 0, unlock_steps=6, unlock_hold=4)
     assert (agent.planner_cfg.unlock_steps, agent.planner_cfg.unlock_hold) == (6, 4)
-    assert stall_trace._player("dizco", "counter_circuit", 0).planner_cfg.unlock_hold == 0
+    assert load_player("dizco", "counter_circuit", 0).planner_cfg.unlock_hold == 0
 
 
 def test_trace_counts_the_locks_the_lock_breaker_broke():
