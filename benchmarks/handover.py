@@ -23,6 +23,7 @@ import numpy as np
 import torch
 
 from baselines import registry
+from baselines.config_cli import module_command
 from baselines.evaluate import play_steps
 from baselines.policy import Policy
 from baselines.registry import HELD_OUT
@@ -148,6 +149,7 @@ def main(argv: Sequence[str] | None = None) -> None:
                        args.steps)
     except (ValueError, KeyError) as e:
         raise SystemExit(f"error: {e}") from None
+    out["command"] = module_command("benchmarks.handover", argv)
     print(markdown(out))
     if args.json:
         atomic_write_json(args.json, out)

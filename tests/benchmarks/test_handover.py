@@ -48,6 +48,7 @@ def test_cells_with_the_same_first_player_share_their_first_halves(tmp_path):
     for c in cells.values():
         assert c["total_mean"] == pytest.approx(c["first_half_mean"] + c["second_half_mean"])
     assert "whole game" in handover.markdown(doc)
+    assert doc["command"].startswith("python -m benchmarks.handover --layout counter_circuit --first")
 
 
 def test_held_out_partners_and_bad_switches_are_refused():
