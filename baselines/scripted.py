@@ -27,7 +27,7 @@ import functools
 
 import numpy as np
 
-from dizco_envs.overcooked.constants import MAX_INGREDIENTS, NUM_ACTIONS, Action, Obj, Terrain
+from dizco_envs.overcooked.constants import MAX_INGREDIENTS, MOVES, NUM_ACTIONS, Action, Obj, Terrain
 from dizco_envs.overcooked.decode import decode_lossless
 from dizco_envs.overcooked.layouts import Layout, load_layout
 from dizco_envs.overcooked.lossless import NUM_CHANNELS
@@ -36,7 +36,7 @@ from dizco_envs.overcooked.observations import ObsType
 from dizco_envs.overcooked.state import EngineState
 
 from .policy import PolicyBase
-from .scripted_kitchen import MOVES, kitchen_tables
+from .scripted_kitchen import kitchen_tables
 from .scripted_styles import SCRIPTED_STYLES, ScriptedStyle, Task
 
 PASS_MARGIN = 4           # pass an item when the counter is at least this many steps closer than its use

@@ -12,12 +12,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dizco_envs.overcooked.constants import Action, Obj, Terrain
+from dizco_envs.overcooked.constants import MOVES, Obj, Terrain
 from dizco_envs.overcooked.layouts import Layout
 from dizco_envs.overcooked.navigation import UNREACHABLE, approach_table, floor_distances
 
 PASS_MIN_DETOUR = 4       # a pass counter joins floor cells at least this far apart by walking
-MOVES = (Action.NORTH, Action.SOUTH, Action.EAST, Action.WEST)
 _DISPENSER_OF = {Obj.ONION: Terrain.ONION_DISPENSER, Obj.TOMATO: Terrain.TOMATO_DISPENSER,
                  Obj.DISH: Terrain.DISH_DISPENSER}
 

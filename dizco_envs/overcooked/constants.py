@@ -22,6 +22,7 @@ class Action(IntEnum):
 
 
 NUM_ACTIONS = len(Action)
+MOVES = (Action.NORTH, Action.SOUTH, Action.EAST, Action.WEST)   # the actions that walk, in their order
 
 
 class Direction(IntEnum):

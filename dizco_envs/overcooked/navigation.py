@@ -11,7 +11,7 @@ from collections import deque
 
 import numpy as np
 
-from .constants import Action, Direction, Terrain
+from .constants import MOVES, Action, Direction, Terrain
 from .layouts import Layout
 
 UNREACHABLE = 10**6
@@ -93,7 +93,7 @@ def moves_away(layout: Layout, cell: int, other: int) -> list[int]:
     EAST, WEST order, so a seeded choice among them is reproducible; empty when no move is free."""
     ox, oy = layout.xy(other)
     gap = {}
-    for a in (Action.NORTH, Action.SOUTH, Action.EAST, Action.WEST):
+    for a in MOVES:
         nxt = int(layout.move_table[cell, a])
         if nxt not in (cell, other):
             x, y = layout.xy(nxt)
