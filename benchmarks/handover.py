@@ -21,6 +21,7 @@ from typing import Sequence
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from baselines import registry
 from baselines.config_cli import module_command
@@ -75,24 +76,25 @@ class Handover:
 
 
 def play_cell(layout: str, first: str, second: str, partner: str, at: int, episodes: int, seed: int,
-              steps: int) -> dict:
+              steps: int, progress: bool = True) -> dict:
     """``episodes`` games per seat of ``first`` -> ``second`` with ``partner``; each half's returns."""
     halves: list[tuple[float, float]] = []
-    for seat, ego_seat in enumerate(SEATS):
-        for ep in range(episodes):
-            game_seed = seed + 1000 * seat + ep
-            # fresh players per game: a game is replayed by its seed alone
-            a, b = (load_player(name, layout, game_seed, agent=ego_seat) for name in (first, second))
-            ego = Handover(a, b, at)
-            other = registry.load(partner, layout=layout, agent=SEATS[1 - seat], seed=game_seed + 1)
-            pair = (ego, other) if seat == 0 else (other, ego)
-            early = late = 0.0
-            for t, (_, _, rewards) in enumerate(play_steps(layout, *pair, 1, game_seed, steps)):
-                if t < at:
-                    early += float(rewards[0])
-                else:
-                    late += float(rewards[0])
-            halves.append((early, late))
+    games = [(seat, ep) for seat in range(len(SEATS)) for ep in range(episodes)]
+    for seat, ep in tqdm(games, desc=f"{first} -> {second}", unit="game", disable=not progress):
+        ego_seat = SEATS[seat]
+        game_seed = seed + 1000 * seat + ep
+        # fresh players per game: a game is replayed by its seed alone
+        a, b = (load_player(name, layout, game_seed, agent=ego_seat) for name in (first, second))
+        ego = Handover(a, b, at)
+        other = registry.load(partner, layout=layout, agent=SEATS[1 - seat], seed=game_seed + 1)
+        pair = (ego, other) if seat == 0 else (other, ego)
+        early = late = 0.0
+        for t, (_, _, rewards) in enumerate(play_steps(layout, *pair, 1, game_seed, steps)):
+            if t < at:
+                early += float(rewards[0])
+            else:
+                late += float(rewards[0])
+        halves.append((early, late))
     h = np.array(halves)
     return {"first": first, "second": second, "episodes": len(halves),
             "first_half": h[:, 0].tolist(), "second_half": h[:, 1].tolist(),
@@ -112,9 +114,7 @@ def handover(layout: str, first: str, second: str, partner: str, at: int, episod
     orders = [(first, first), (first, second), (second, first), (second, second)]
     cells = []
     for a, b in orders:
-        if progress:
-            print(f"{a} -> {b} ...", flush=True)
-        cells.append(play_cell(layout, a, b, partner, at, episodes, seed, steps))
+        cells.append(play_cell(layout, a, b, partner, at, episodes, seed, steps, progress))
     return {"layout": layout, "partner": partner, "at": at, "steps": steps, "seed": seed,
             "episodes_per_seat": episodes, "cells": cells, "code": code_version()}
 
